@@ -1,0 +1,395 @@
+"""Frozen config tree, named presets and the ``key=value`` command line (imports no jax)."""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import json
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from fractions import Fraction
+from typing import Literal
+
+ENV_BUDGET = {"cartpole": 50_000, "walker": 500_000}
+SEED_LABELS = (0, 42, 1337, 13, 71, 1994, 1997, 908, 2102, 3)
+
+
+class ConfigError(ValueError):
+    """A bad command-line key or value (printed as one line by the entry scripts)."""
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    name: Literal["cartpole", "walker"] = "cartpole"
+    obs: Literal["features", "pixels"] = "features"
+    num_envs: int = 4  # parallel envs per agent (authors: 4)
+    time_limit_terminal: bool = True  # truncation marked terminal, as the authors ran
+    dynamics: Literal["mjx", "carl"] = (
+        "mjx"  # cartpole only: carl = CARL's analytic step
+    )
+    num_contexts: int = 100  # training contexts sampled per seed
+    context: tuple[float, ...] = ()  # the single context of setting=specific
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    deter: int = 512
+    hidden: int = 512
+    stoch: int = 32
+    classes: int = 32
+    enc_layers: int = 5  # the authors' vector encoder/decoder kept 5 x 1024
+    enc_units: int = 1024
+    dec_layers: int = 5
+    dec_units: int = 1024
+    head_layers: int = 2  # reward, continue, actor, critic
+    head_units: int = 512
+    cnn_depth: int = 32
+    bins: int = 255
+    unimix: float = 0.01
+    free_bits: float = 1.0
+    dyn_scale: float = 0.5
+    rep_scale: float = 0.1
+    horizon: int = 15
+    discount_horizon: float = 333.0
+    lam: float = 0.95
+    actor_entropy: float = 3e-4
+    actor_min_std: float = 0.1
+    actor_max_std: float = 1.0
+    slow_critic_fraction: float = 0.02
+    slow_critic_reg: float = 1.0
+    retnorm_decay: float = 0.99
+    retnorm_limit: float = 1.0
+    retnorm_lo: float = 5.0
+    retnorm_hi: float = 95.0
+    model_lr: float = 1e-4
+    model_eps: float = 1e-8
+    model_clip: float = 1000.0
+    actor_lr: float = 3e-5
+    actor_eps: float = 1e-5
+    actor_clip: float = 100.0
+    critic_lr: float = 3e-5
+    critic_eps: float = 1e-5
+    critic_clip: float = 100.0
+    compute_dtype: Literal["float32", "bfloat16"] = "float32"
+
+    @property
+    def discount(self) -> float:
+        return 1.0 - 1.0 / self.discount_horizon
+
+    @property
+    def feat_dim(self) -> int:
+        return self.deter + self.stoch * self.classes
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    steps: int = 0  # env steps per agent; 0 = the paper's budget for the env
+    batch: int = 16
+    length: int = 64
+    train_ratio: float = 512.0  # replayed steps per env step (DreamerV3)
+    replay_capacity: int = 1_000_000  # rows per agent (spread over its envs)
+    prefill: int = 1024  # windows in replay before learning starts
+    chunk_iters: int = 250  # env iterations per jitted chunk
+    checkpoint_every: int = 4  # chunks between checkpoints
+    deterministic_eval: bool = False
+
+
+@dataclass(frozen=True)
+class Config:
+    env: EnvConfig = field(default_factory=EnvConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    mode: Literal["default", "hidden", "concat", "crssm"] = "crssm"
+    setting: tuple[str, ...] = ("dual",)  # several = agents batched in one program
+    seeds: tuple[int, ...] = (0,)
+    run_dir: str = ""
+    resume: str = ""
+    progress: bool = True
+
+    @property
+    def total_steps(self) -> int:
+        return self.train.steps or ENV_BUDGET[self.env.name]
+
+    @property
+    def ratio(self) -> Fraction:
+        """Updates per env iteration (all N envs), as a fraction p/q."""
+        t = self.train
+        r = Fraction(t.train_ratio).limit_denominator(1000)
+        return r * self.env.num_envs / (t.batch * t.length)
+
+    @property
+    def block(self) -> tuple[int, int]:
+        """(env iterations, updates) in one static block of the training scan."""
+        r = self.ratio
+        return r.denominator, r.numerator
+
+    @property
+    def prefill_iters(self) -> int:
+        # Enough rows that the replay holds >= prefill windows of length T.
+        return self.train.length - 1 + math.ceil(self.train.prefill / self.env.num_envs)
+
+    @property
+    def agents(self) -> list[tuple[str, int]]:
+        """(setting, seed label) of every agent in the batch, setting-major."""
+        return [(s, seed) for s in self.setting for seed in self.seeds]
+
+
+PRESETS: dict[str, dict[str, object]] = {
+    "env": {
+        "cartpole": EnvConfig(name="cartpole"),
+        "walker": EnvConfig(name="walker"),
+    },
+    "model": {
+        "small": ModelConfig(),
+        # method.md section 15: every code path, tiny sizes, seconds on a CPU.
+        "debug": ModelConfig(
+            deter=64,
+            hidden=64,
+            stoch=8,
+            classes=8,
+            enc_layers=2,
+            enc_units=64,
+            dec_layers=2,
+            dec_units=64,
+            head_layers=1,
+            head_units=64,
+            cnn_depth=8,
+            horizon=5,
+        ),
+        # CPU-sized but learning: the README's first command.
+        "cpu": ModelConfig(
+            deter=128,
+            hidden=128,
+            stoch=16,
+            classes=16,
+            enc_layers=2,
+            enc_units=128,
+            dec_layers=2,
+            dec_units=128,
+            head_layers=2,
+            head_units=128,
+            cnn_depth=16,
+        ),
+    },
+    "train": {
+        "paper": TrainConfig(),
+        "debug": TrainConfig(
+            batch=4,
+            length=16,
+            train_ratio=64.0,
+            replay_capacity=10_000,
+            prefill=64,
+            chunk_iters=50,
+            steps=2_000,
+        ),
+        "cpu": TrainConfig(
+            batch=16,
+            length=32,
+            train_ratio=128.0,
+            replay_capacity=100_000,
+            prefill=256,
+            chunk_iters=250,
+            steps=20_000,
+        ),
+    },
+}
+# Picking model=debug|cpu also picks the matching train preset unless train= is given.
+MODEL_TRAIN = {"debug": "debug", "cpu": "cpu"}
+# Short top-level spellings for common nested keys.
+ALIASES = {"obs": "env.obs", "steps": "train.steps", "seed": "seeds"}
+
+
+def _is_dc(tp) -> bool:
+    return isinstance(tp, type) and dataclasses.is_dataclass(tp)
+
+
+def _hints(cls) -> dict[str, object]:
+    return typing.get_type_hints(cls)
+
+
+def _coerce(key: str, raw: str, tp):
+    """Convert a CLI string to the annotated type (ints with _, bools, tuples, Literals)."""
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        choices = typing.get_args(tp)
+        if raw not in choices:
+            hint = difflib.get_close_matches(raw, choices, n=1)
+            extra = f"; did you mean {hint[0]!r}?" if hint else ""
+            raise ConfigError(f"{key}={raw!r} is not one of {list(choices)}{extra}")
+        return raw
+    if origin is tuple:
+        (elem, *_rest) = typing.get_args(tp)
+        parts = [p for p in raw.split(",") if p.strip()]
+        return tuple(_coerce(key, p.strip(), elem) for p in parts)
+    if tp is bool:
+        if raw.lower() in ("1", "true", "yes", "on"):
+            return True
+        if raw.lower() in ("0", "false", "no", "off"):
+            return False
+        raise ConfigError(f"{key}={raw!r} is not a bool (true/false)")
+    try:
+        if tp is int:
+            return int(raw.replace("_", ""))
+        if tp is float:
+            return float(raw.replace("_", ""))
+    except ValueError:
+        raise ConfigError(f"{key}={raw!r} is not a valid {tp.__name__}") from None
+    if tp is str:
+        return raw
+    if origin in (types.UnionType, typing.Union):
+        return raw
+    raise ConfigError(f"cannot parse {key}={raw!r}")
+
+
+def all_keys(cls=Config, prefix: str = "") -> list[str]:
+    """Every dotted leaf key of the config tree (for --help and suggestions)."""
+    keys = []
+    for name, tp in _hints(cls).items():
+        full = prefix + name
+        if _is_dc(tp):
+            keys.append(full)
+            keys += all_keys(tp, full + ".")
+        else:
+            keys.append(full)
+    return keys
+
+
+def _unknown(key: str) -> ConfigError:
+    hint = difflib.get_close_matches(key, all_keys() + list(ALIASES), n=1, cutoff=0.5)
+    extra = f"; did you mean {hint[0]!r}?" if hint else ""
+    return ConfigError(f"unknown config key {key!r}{extra} (see --help)")
+
+
+def _set_leaf(cfg, path: list[str], raw: str, full: str):
+    hints = _hints(type(cfg))
+    if path[0] not in hints:
+        raise _unknown(full)
+    tp = hints[path[0]]
+    if len(path) == 1:
+        if _is_dc(tp):
+            raise ConfigError(
+                f"{full} selects a preset: {full}=<{'|'.join(PRESETS[full])}>"
+            )
+        return dataclasses.replace(cfg, **{path[0]: _coerce(full, raw, tp)})
+    if not _is_dc(tp):
+        raise _unknown(full)
+    sub = _set_leaf(getattr(cfg, path[0]), path[1:], raw, full)
+    return dataclasses.replace(cfg, **{path[0]: sub})
+
+
+def parse(argv: list[str], base: Config | None = None) -> Config:
+    """Parse ``key=value`` arguments into a Config; presets apply before leaf overrides."""
+    cfg = base or Config()
+    pairs = []
+    for arg in argv:
+        if "=" not in arg:
+            raise ConfigError(
+                f"argument {arg!r} is not of the form key=value (see --help)"
+            )
+        key, raw = arg.split("=", 1)
+        pairs.append((ALIASES.get(key, key), raw))
+    presets = {k: v for k, v in pairs if k in PRESETS}
+    if (
+        "model" in presets
+        and "train" not in presets
+        and presets["model"] in MODEL_TRAIN
+    ):
+        presets["train"] = MODEL_TRAIN[presets["model"]]
+    for group, name in presets.items():
+        if name not in PRESETS[group]:
+            raise ConfigError(
+                f"{group}={name!r} is not a preset; choose from {list(PRESETS[group])}"
+            )
+        cfg = dataclasses.replace(cfg, **{group: PRESETS[group][name]})
+    for key, raw in pairs:
+        if key not in PRESETS:
+            cfg = _set_leaf(cfg, key.split("."), raw, key)
+    return validate(cfg)
+
+
+SETTING_NAMES = ("default", "single_0", "single_1", "dual", "specific")
+
+
+def validate(cfg: Config) -> Config:
+    """Cross-field checks; mode=default means the default context only."""
+    for s in cfg.setting:
+        if s not in SETTING_NAMES:
+            hint = difflib.get_close_matches(s, SETTING_NAMES, n=1)
+            extra = f"; did you mean {hint[0]!r}?" if hint else ""
+            raise ConfigError(
+                f"setting={s!r} is not one of {list(SETTING_NAMES)}{extra}"
+            )
+    if cfg.mode == "default":
+        if set(cfg.setting) - {"default", "dual"}:
+            raise ConfigError(
+                "mode=default trains on the default context only: "
+                "use setting=default (or leave it out)"
+            )
+        cfg = dataclasses.replace(cfg, setting=("default",))
+    if "specific" in cfg.setting and not cfg.env.context:
+        raise ConfigError("setting=specific needs env.context=<dim0>,<dim1>")
+    if not cfg.seeds:
+        raise ConfigError("seeds must name at least one seed")
+    t = cfg.train
+    for name in ("batch", "length", "prefill", "chunk_iters", "replay_capacity"):
+        if getattr(t, name) <= 0:
+            raise ConfigError(f"train.{name} must be positive, got {getattr(t, name)}")
+    if cfg.env.num_envs <= 0:
+        raise ConfigError(f"env.num_envs must be positive, got {cfg.env.num_envs}")
+    if t.train_ratio <= 0:
+        raise ConfigError(f"train.train_ratio must be positive, got {t.train_ratio}")
+    if cfg.prefill_iters * cfg.env.num_envs > t.replay_capacity:
+        raise ConfigError("train.replay_capacity is smaller than the prefill")
+    return cfg
+
+
+def to_dict(cfg: Config) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(d: dict) -> Config:
+    """Rebuild a Config from ``to_dict`` output (e.g. a run's config.json)."""
+
+    def build(cls, data):
+        kwargs = {}
+        for name, tp in _hints(cls).items():
+            if name not in data:
+                continue
+            v = data[name]
+            if _is_dc(tp):
+                v = build(tp, v)
+            elif typing.get_origin(tp) is tuple:
+                v = tuple(v)
+            kwargs[name] = v
+        return cls(**kwargs)
+
+    return build(Config, d)
+
+
+def dumps(cfg: Config) -> str:
+    return json.dumps(to_dict(cfg), indent=2, sort_keys=True)
+
+
+def help_text() -> str:
+    """--help listing of every key with its default."""
+    lines = [
+        "usage: python train.py [key=value ...]",
+        "",
+        "presets: " + "; ".join(f"{g}={'|'.join(p)}" for g, p in PRESETS.items()),
+        "  (model=debug|cpu also picks train=debug|cpu unless train= is given)",
+        "aliases: " + ", ".join(f"{a} -> {b}" for a, b in ALIASES.items()),
+        "",
+    ]
+
+    def walk(obj, prefix):
+        for f in dataclasses.fields(obj):
+            v = getattr(obj, f.name)
+            if dataclasses.is_dataclass(v):
+                walk(v, prefix + f.name + ".")
+            else:
+                lines.append(f"  {prefix + f.name:32s} {v!r}")
+
+    walk(Config(), "")
+    return "\n".join(lines)
