@@ -1,0 +1,47 @@
+"""Contextual MJX environments: ``make(name, ...)`` builds an episodic ``Env`` record."""
+
+from __future__ import annotations
+
+NAMES = ("cartpole", "walker")
+
+
+def make_physics(name: str, dynamics: str = "mjx"):
+    """Physics record of a named env (cartpole takes dynamics=mjx|carl)."""
+    if name == "cartpole":
+        from envs import cartpole
+
+        return cartpole.make_physics(dynamics)
+    if name == "walker":
+        from envs import walker
+
+        return walker.make_physics()
+    raise ValueError(f"unknown env {name!r}; choose from {NAMES}")
+
+
+def make(
+    name: str,
+    obs: str = "features",
+    dynamics: str = "mjx",
+    time_limit_terminal: bool = True,
+):
+    """Episodic Env record for `name` with observations `obs` (features|pixels)."""
+    from envs.episode import make_env
+
+    if obs not in ("features", "pixels"):
+        raise ValueError(f"obs must be features|pixels, got {obs!r}")
+    return make_env(
+        make_physics(name, dynamics),
+        pixels=obs == "pixels",
+        time_limit_terminal=time_limit_terminal,
+    )
+
+
+def context_space(name: str):
+    """ContextSpace of a named env, without building its model."""
+    if name == "cartpole":
+        from envs.cartpole import CONTEXTS
+    elif name == "walker":
+        from envs.walker import CONTEXTS
+    else:
+        raise ValueError(f"unknown env {name!r}; choose from {NAMES}")
+    return CONTEXTS

@@ -22,3 +22,42 @@ class Transition(NamedTuple):
     is_last: Array  # [...] bool
     is_terminal: Array  # [...] bool
     context: Array  # [..., C] f32 *normalised* context
+
+
+@struct.dataclass
+class Replay:
+    """Time-major ring of rows for N lockstep envs: leaves [cap, N, ...]."""
+
+    data: Transition  # leaves [cap, N, ...]
+    pos: Array  # [] i32 next row to write
+    size: Array  # [] i32 rows written so far (<= cap)
+
+
+def init(row: Transition, capacity: int) -> Replay:
+    """Empty ring of `capacity` rows shaped like `row` (leaves [N, ...])."""
+    data = jax.tree.map(lambda x: jnp.zeros((capacity, *x.shape), x.dtype), row)
+    zero = jnp.zeros((), jnp.int32)
+    return Replay(data=data, pos=zero, size=zero)
+
+
+def add(replay: Replay, row: Transition) -> Replay:
+    """Write one row per env (leaves [N, ...]) at the head; the oldest row is evicted."""
+    cap = jax.tree.leaves(replay.data)[0].shape[0]
+    data = jax.tree.map(lambda buf, x: buf.at[replay.pos].set(x), replay.data, row)
+    return replay.replace(
+        data=data, pos=(replay.pos + 1) % cap, size=jnp.minimum(replay.size + 1, cap)
+    )
+
+
+def sample(replay: Replay, key: Array, batch: int, length: int) -> Transition:
+    """Uniform windows over (env, start) that are fully written -> leaves [B, T, ...]."""
+    cap, num_envs = jax.tree.leaves(replay.data)[0].shape[:2]
+    k_env, k_start = jax.random.split(key)
+    env = jax.random.randint(k_env, (batch,), 0, num_envs)
+    # Starts are counted from the oldest row, so a window never straddles the head.
+    oldest = (replay.pos - replay.size) % cap
+    offset = jax.random.randint(k_start, (batch,), 0, replay.size - length + 1)
+    rows = (oldest + offset[:, None] + jnp.arange(length)[None, :]) % cap  # [B, T]
+    out = jax.tree.map(lambda buf: buf[rows, env[:, None]], replay.data)
+    # DreamerV3 forces the first row of every window to start a sequence.
+    return out._replace(is_first=out.is_first.at[:, 0].set(True))

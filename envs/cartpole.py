@@ -1,0 +1,237 @@
+"""Contextual CartPole: a physically consistent MJX model and CARL's analytic step.
+
+Context = (gravity g, pole half-length L). ``dynamics="mjx"`` is the MuJoCo model of
+benchmark.md 2.3 (semi-implicit Euler, consistent m_p*L); ``dynamics="carl"`` is
+gym/CARL's explicit-Euler step with the frozen ``polemass_length`` quirk (2.1, 2.2).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+from mujoco import mjx
+
+from envs.base import ContextSpace, Physics
+
+Array = jax.Array
+
+CONTEXTS = ContextSpace(
+    names=("gravity", "length"),
+    defaults=(9.8, 0.5),
+    lower=(0.0, 0.0),
+    strict=(True, True),
+    train_lo=(4.9, 0.35),
+    train_hi=(14.7, 0.75),
+    interp_single=(
+        (4.9, 7.35, 9.8, 12.25, 14.7),
+        (0.4, 0.5, 0.6, 0.7),
+    ),
+    extrap_single=(
+        (0.98, 1.715, 2.45, 3.185, 3.92, 15.68, 16.66, 17.64, 18.62, 19.6),
+        (0.1, 0.15, 0.2, 0.25, 0.3, 0.8, 0.85, 0.9, 0.95, 1.0),
+    ),
+    interp_double=((4.9, 9.8, 14.7), (0.5, 0.7)),
+    extrap_double=(
+        (0.98, 2.45, 3.92, 15.68, 17.64, 19.6),
+        (0.1, 0.2, 0.3, 0.8, 0.9, 1.0),
+    ),
+    experts=(
+        *((g, 0.5) for g in (0.98, 2.45, 3.92, 4.9, 9.8, 14.7, 15.68, 17.64, 19.6)),
+        *((9.8, v) for v in (0.1, 0.2, 0.3, 0.5, 0.7, 0.8, 0.9, 1.0)),
+        (2.45, 0.2),
+        (17.64, 0.2),
+        (17.64, 0.9),
+        (2.45, 0.9),
+    ),
+)
+
+# gym CartPole-v1 constants (benchmark.md 2.1).
+TAU = 0.02
+FORCE_MAG = 10.0
+MASS_CART = 1.0
+MASS_POLE = 0.1
+TOTAL_MASS = MASS_CART + MASS_POLE
+X_THRESHOLD = 2.4
+THETA_THRESHOLD = 12 * 2 * jnp.pi / 360  # 0.20944 rad, gym's expression
+EPISODE_LENGTH = 500
+_L0 = 0.5
+
+
+def _rod_inertia(length: Array) -> Array:
+    """Half-length L [] -> pole body_inertia [3] of a uniform rod of length 2L."""
+    i = MASS_POLE * (2.0 * length) ** 2 / 12.0
+    return jnp.stack([i, i, jnp.full_like(i, 1e-6)])
+
+
+_I0 = MASS_POLE * (2 * _L0) ** 2 / 12.0
+
+# Written from the table of benchmark.md 2.3. The pole's explicit <inertial> means
+# its capsule contributes no mass (inertiafromgeom="auto"); contype/conaffinity 0
+# keep it out of collision as well, although contacts are disabled anyway.
+XML = f"""
+<mujoco model="cartpole">
+  <compiler angle="radian" inertiafromgeom="auto"/>
+  <option timestep="{TAU}" integrator="Euler" gravity="0 0 -9.8">
+    <flag contact="disable"/>
+  </option>
+  <worldbody>
+    <body name="cart" pos="0 0 0">
+      <joint name="slider" type="slide" axis="1 0 0" limited="false" damping="0"/>
+      <geom name="cart" type="box" size="0.25 0.15 0.125" mass="{MASS_CART}"
+            contype="0" conaffinity="0"/>
+      <body name="pole" pos="0 0 0">
+        <joint name="hinge" type="hinge" axis="0 1 0" limited="false" damping="0"/>
+        <inertial pos="0 0 {_L0}" mass="{MASS_POLE}"
+                  diaginertia="{_I0} {_I0} 1e-6"/>
+        <geom name="pole" type="capsule" size="0.02 {_L0}" pos="0 0 {_L0}"
+              contype="0" conaffinity="0"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor name="push" joint="slider" gear="{FORCE_MAG}" ctrllimited="true"
+           ctrlrange="-1 1"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def make_mj_model() -> mujoco.MjModel:
+    """The default-context C MuJoCo model (g = 9.8, L = 0.5)."""
+    return mujoco.MjModel.from_xml_string(XML)
+
+
+def apply_context(model: mjx.Model, context: Array) -> mjx.Model:
+    """(mjx.Model, context[2] = (g, L)) -> model with gravity and pole geometry patched."""
+    g, length = context[0], context[1]
+    pole_body = 2  # world, cart, pole
+    pole_geom = 1  # cart box, pole capsule
+    gravity = jnp.stack([jnp.zeros_like(g), jnp.zeros_like(g), -g])
+    return model.tree_replace(
+        {
+            "opt.gravity": gravity,
+            "body_ipos": jnp.asarray(model.body_ipos).at[pole_body, 2].set(length),
+            "body_inertia": jnp.asarray(model.body_inertia)
+            .at[pole_body]
+            .set(_rod_inertia(length)),
+            "geom_size": jnp.asarray(model.geom_size).at[pole_geom, 1].set(length),
+            "geom_pos": jnp.asarray(model.geom_pos).at[pole_geom, 2].set(length),
+        }
+    )
+
+
+def _ctrl(action: Array) -> Array:
+    # gym: action 1 pushes with +F, action 0 with -F.
+    return jnp.where(action[1] > action[0], 1.0, -1.0).astype(jnp.float32)
+
+
+def _terminated(x: Array, theta: Array) -> Array:
+    return (jnp.abs(x) > X_THRESHOLD) | (jnp.abs(theta) > THETA_THRESHOLD)
+
+
+def _initial(key: Array) -> Array:
+    # CARL's override: all four state components i.i.d. U(-0.1, 0.1).
+    return jax.random.uniform(key, (4,), jnp.float32, -0.1, 0.1)
+
+
+def carl_accelerations(state: Array, force: Array, context: Array) -> tuple[Array, Array]:
+    """gym/CARL accelerations (x_ddot, theta_ddot) with polemass_length frozen at 0.05."""
+    _, _, theta, theta_dot = state
+    g, length = context[0], context[1]
+    pml = MASS_POLE * _L0  # CARL never recomputes it when length changes
+    sin, cos = jnp.sin(theta), jnp.cos(theta)
+    temp = (force + pml * theta_dot**2 * sin) / TOTAL_MASS
+    theta_acc = (g * sin - cos * temp) / (
+        length * (4.0 / 3.0 - MASS_POLE * cos**2 / TOTAL_MASS)
+    )
+    x_acc = temp - pml * theta_acc * cos / TOTAL_MASS
+    return x_acc, theta_acc
+
+
+def _make_carl() -> tuple:
+    def reset(key: Array, context: Array) -> Array:
+        """(key, context[2]) -> state [4] = (x, x_dot, theta, theta_dot)."""
+        del context
+        return _initial(key)
+
+    def step(state: Array, action: Array, context: Array):
+        """(state[4], one-hot action[2], context[2]) -> (state[4], reward[], terminated[])."""
+        x, x_dot, theta, theta_dot = state
+        x_acc, theta_acc = carl_accelerations(state, FORCE_MAG * _ctrl(action), context)
+        # Explicit Euler: positions advance with the *old* velocities (gym default).
+        new = jnp.stack(
+            [
+                x + TAU * x_dot,
+                x_dot + TAU * x_acc,
+                theta + TAU * theta_dot,
+                theta_dot + TAU * theta_acc,
+            ]
+        ).astype(jnp.float32)
+        return new, jnp.ones((), jnp.float32), _terminated(new[0], new[2])
+
+    def observe(state: Array) -> Array:
+        """state[4] -> obs [4] f32."""
+        return state.astype(jnp.float32)
+
+    def render(state: Array, context: Array) -> Array:
+        """(state[4], context[2]) -> image [64, 64, 3] uint8."""
+        from envs import render as _render
+
+        return _render.cartpole_frame(state[0], state[2], context[1])
+
+    return reset, step, observe, render
+
+
+def _make_mjx() -> tuple:
+    model = mjx.put_model(make_mj_model(), impl="jax")
+    data0 = mjx.make_data(model, impl="jax")
+
+    def reset(key: Array, context: Array) -> mjx.Data:
+        """(key, context[2]) -> mjx.Data with qpos, qvel ~ U(-0.1, 0.1)."""
+        s = _initial(key)  # same order as the carl variant: same key, same start
+        data = data0.replace(qpos=s[jnp.array([0, 2])], qvel=s[jnp.array([1, 3])])
+        return mjx.forward(apply_context(model, context), data)
+
+    def step(data: mjx.Data, action: Array, context: Array):
+        """(mjx.Data, one-hot action[2], context[2]) -> (mjx.Data, reward[], terminated[])."""
+        data = data.replace(ctrl=_ctrl(action)[None])
+        data = mjx.step(apply_context(model, context), data)
+        terminated = _terminated(data.qpos[0], data.qpos[1])
+        return data, jnp.ones((), jnp.float32), terminated
+
+    def observe(data: mjx.Data) -> Array:
+        """mjx.Data -> obs [4] f32 = (x, x_dot, theta, theta_dot)."""
+        return jnp.stack(
+            [data.qpos[0], data.qvel[0], data.qpos[1], data.qvel[1]]
+        ).astype(jnp.float32)
+
+    def render(data: mjx.Data, context: Array) -> Array:
+        """(mjx.Data, context[2]) -> image [64, 64, 3] uint8."""
+        from envs import render as _render
+
+        return _render.cartpole_frame(data.qpos[0], data.qpos[1], context[1])
+
+    return reset, step, observe, render
+
+
+def make_physics(dynamics: str = "mjx") -> Physics:
+    """CartPole Physics record; dynamics = "mjx" (consistent rigid body) or "carl"."""
+    if dynamics == "mjx":
+        reset, step, observe, render = _make_mjx()
+    elif dynamics == "carl":
+        reset, step, observe, render = _make_carl()
+    else:
+        raise ValueError(f"cartpole dynamics must be 'mjx' or 'carl', got {dynamics!r}")
+    return Physics(
+        name="cartpole",
+        obs_size=4,
+        action_size=2,
+        discrete=True,
+        episode_length=EPISODE_LENGTH,
+        contexts=CONTEXTS,
+        reset=reset,
+        step=step,
+        observe=observe,
+        render=render,
+    )

@@ -1,0 +1,101 @@
+"""Run-directory I/O: atomic checkpoints (flax msgpack), config.json, metrics.jsonl."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from typing import Any
+
+import jax
+import numpy as np
+from flax import serialization
+
+CHECKPOINT = "checkpoint.msgpack"
+
+
+class CheckpointError(RuntimeError):
+    """A missing, corrupt or incompatible checkpoint (one-line message)."""
+
+
+def atomic_write(path: str, data: bytes) -> None:
+    """Write bytes so that `path` is either the old file or the complete new one."""
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix="." + os.path.basename(path) + ".")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_checkpoint(run_dir: str, tree: Any, meta: dict) -> str:
+    """Save a pytree (e.g. the batched Runner) and its metadata atomically."""
+    leaves = jax.tree.leaves(jax.device_get(tree))
+    payload = {
+        "meta": json.dumps(meta),
+        "leaves": {str(i): np.asarray(x) for i, x in enumerate(leaves)},
+    }
+    path = os.path.join(run_dir, CHECKPOINT)
+    atomic_write(path, serialization.msgpack_serialize(payload))
+    return path
+
+
+def load_checkpoint(run_dir: str, template: Any) -> tuple[Any, dict]:
+    """Restore a pytree shaped like `template` (arrays or ShapeDtypeStructs) and its meta."""
+    path = os.path.join(run_dir, CHECKPOINT)
+    if not os.path.isfile(path):
+        raise CheckpointError(f"no checkpoint at {path}")
+    try:
+        with open(path, "rb") as f:
+            payload = serialization.msgpack_restore(f.read())
+        meta = json.loads(payload["meta"])
+        stored = payload["leaves"]
+    except Exception as e:  # msgpack raises many types on truncated data
+        raise CheckpointError(f"corrupt checkpoint {path}: {type(e).__name__}") from None
+    specs, treedef = jax.tree.flatten(template)
+    if len(stored) != len(specs):
+        raise CheckpointError(
+            f"checkpoint {path} has {len(stored)} arrays, the config expects {len(specs)}"
+        )
+    leaves = []
+    for i, spec in enumerate(specs):
+        x = stored.get(str(i))
+        if x is None or x.shape != spec.shape or x.dtype != spec.dtype:
+            got = None if x is None else (x.shape, x.dtype)
+            raise CheckpointError(
+                f"checkpoint {path} does not match the config (array {i}: "
+                f"{got} vs {(spec.shape, spec.dtype)})"
+            )
+        leaves.append(x)
+    return jax.tree.unflatten(treedef, leaves), meta
+
+
+class JsonlWriter:
+    """Append-only JSON-lines log that can be truncated back to a checkpoint."""
+
+    def __init__(self, path: str):
+        self.path = path
+
+    def write(self, record: dict) -> None:
+        with open(self.path, "a") as f:
+            f.write(json.dumps(record, sort_keys=True) + "\n")
+
+    def truncate_after(self, key: str, value: float) -> None:
+        """Drop records with record[key] > value (resume: forget unsaved progress)."""
+        if not os.path.exists(self.path):
+            return
+        with open(self.path) as f:
+            rows = [json.loads(line) for line in f if line.strip()]
+        keep = [r for r in rows if r.get(key, 0) <= value]
+        atomic_write(self.path, "".join(json.dumps(r, sort_keys=True) + "\n" for r in keep).encode())
+
+
+def read_jsonl(path: str) -> list[dict]:
+    with open(path) as f:
+        return [json.loads(line) for line in f if line.strip()]

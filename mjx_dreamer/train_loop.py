@@ -1,0 +1,172 @@
+"""The training program: act -> replay -> learn, as jitted chunks vmapped over agents."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from envs.base import Env, EnvState
+from mjx_dreamer import replay as rb
+from mjx_dreamer.agent import Agent, AgentState, PolicyCarry, make_agent
+from mjx_dreamer.config import Config
+
+Array = jax.Array
+
+
+class Runner(NamedTuple):
+    """The one carry of the training scan (one agent; a leading axis batches agents)."""
+
+    agent: AgentState
+    env_state: EnvState  # leaves [N, ...]
+    carry: PolicyCarry  # leaves [N, ...]
+    replay: rb.Replay  # leaves [cap, N, ...]
+    key: Array  # PRNG key of the loop
+    env_steps: Array  # [] i32 env steps so far (counts N per iteration, prefill too)
+
+
+class Program(NamedTuple):
+    """What the host loop needs: the agent record and the jitted chunks."""
+
+    agent: Agent
+    init: Any  # (keys[G, 2], pools[G, P, C]) -> Runner with leading G
+    prefill: Any  # Runner -> (Runner, metrics); random policy, no updates
+    train_chunk: Any  # Runner -> (Runner, metrics); policy actions + updates
+
+
+def agent_key(seed_label: int) -> Array:
+    """PRNG key of an agent, derived from its seed label alone (batch-independent)."""
+    return jax.random.PRNGKey(seed_label)
+
+
+def training_pools(cfg: Config, env: Env) -> np.ndarray:
+    """Training contexts [G, P, C] of every agent (setting, seed) in cfg.agents."""
+    space = env.contexts
+    pools = []
+    for setting, seed in cfg.agents:
+        k_ctx = jax.random.fold_in(agent_key(seed), 1)
+        pool = space.sample_train(
+            k_ctx, setting, cfg.env.num_contexts, cfg.env.context or None
+        )
+        pools.append(np.asarray(space.validate(pool)))
+    return np.stack(pools)
+
+
+def _episode_stats(state: EnvState) -> dict[str, Array]:
+    done = state.is_last
+    return {
+        "episodes": done.sum(),
+        "return_sum": jnp.where(done, state.ep_return, 0.0).sum(),
+        "length_sum": jnp.where(done, state.t, 0).sum(),
+    }
+
+
+def make_program(cfg: Config, env: Env) -> Program:
+    """Build the agent and the jitted, agent-vmapped init / prefill / train chunks."""
+    agent = make_agent(
+        cfg, env.obs_size, env.action_size, env.discrete, env.pixels, env.contexts.dim
+    )
+    n = cfg.env.num_envs
+    t = cfg.train
+    capacity = max(t.replay_capacity // n, t.length + 1)
+    step_all = jax.vmap(env.step)
+    normalize = env.contexts.normalize
+
+    def init(key: Array, pool: Array) -> Runner:
+        k_agent, k_env, k_loop = jax.random.split(jax.random.fold_in(key, 2), 3)
+        state = agent.init(k_agent)
+        env_state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_env, n), pool)
+        row = _row(env_state, jnp.zeros((n, env.action_size), jnp.float32))
+        return Runner(
+            agent=state,
+            env_state=env_state,
+            carry=agent.initial_carry(state, n),
+            replay=rb.init(row, capacity),
+            key=k_loop,
+            env_steps=jnp.zeros((), jnp.int32),
+        )
+
+    def _row(st: EnvState, action: Array) -> rb.Transition:
+        return rb.Transition(
+            obs=st.obs,
+            image=st.image,
+            action=action,
+            reward=st.reward,
+            is_first=st.is_first,
+            is_last=st.is_last,
+            is_terminal=st.is_terminal,
+            context=normalize(st.context),
+        )
+
+    def env_iteration(runner: Runner, random_policy: bool) -> tuple[Runner, dict]:
+        key, k_act = jax.random.split(runner.key)
+        st = runner.env_state
+        if random_policy:
+            carry, action = runner.carry, agent.random_action(k_act, n)
+        else:
+            carry, action = agent.act(
+                runner.agent, runner.carry, st.obs, st.image, normalize(st.context),
+                st.is_first, k_act,
+            )
+        # DreamerV3 stores a zero action on is_last rows (the env resets next).
+        action = jnp.where(st.is_last[:, None], 0.0, action)
+        replay = rb.add(runner.replay, _row(st, action))
+        env_state = step_all(st, action)
+        runner = runner._replace(
+            env_state=env_state, carry=carry, replay=replay, key=key,
+            env_steps=runner.env_steps + n,
+        )
+        return runner, _episode_stats(env_state)
+
+    def learn(runner: Runner) -> tuple[Runner, dict]:
+        key, k_sample, k_update = jax.random.split(runner.key, 3)
+        batch = rb.sample(runner.replay, k_sample, t.batch, t.length)
+        state, metrics = agent.update(runner.agent, batch, k_update)
+        return runner._replace(agent=state, key=key), metrics
+
+    iters_per_block, updates_per_block = cfg.block
+
+    def block(runner: Runner, _) -> tuple[Runner, dict]:
+        # A static block of q env iterations and p updates keeps train_ratio exact
+        # without a per-iteration lax.cond (architecture.md section 7).
+        runner, ep = jax.lax.scan(
+            lambda r, _: env_iteration(r, False), runner, None, iters_per_block
+        )
+        runner, metrics = jax.lax.scan(lambda r, _: learn(r), runner, None, updates_per_block)
+        ep = jax.tree.map(lambda x: x.sum(0), ep)
+        metrics = jax.tree.map(lambda x: x.mean(0), metrics)
+        return runner, {**metrics, **ep}
+
+    blocks_per_chunk = max(1, t.chunk_iters // iters_per_block)
+
+    def prefill_body(runner: Runner) -> tuple[Runner, dict]:
+        runner, ep = jax.lax.scan(
+            lambda r, _: env_iteration(r, True), runner, None, cfg.prefill_iters
+        )
+        return runner, jax.tree.map(lambda x: x.sum(0), ep)
+
+    def train_body(runner: Runner) -> tuple[Runner, dict]:
+        return jax.lax.scan(block, runner, None, blocks_per_chunk)
+
+    return Program(
+        agent=agent,
+        init=jax.jit(jax.vmap(init)),
+        prefill=jax.jit(jax.vmap(prefill_body), donate_argnums=0),
+        train_chunk=jax.jit(jax.vmap(train_body), donate_argnums=0),
+    )
+
+
+def iters_per_chunk(cfg: Config) -> int:
+    """Env iterations one train chunk runs (a whole number of static blocks)."""
+    q, _ = cfg.block
+    return max(1, cfg.train.chunk_iters // q) * q
+
+
+def num_chunks(cfg: Config) -> int:
+    """Train chunks needed to reach cfg.total_steps env steps per agent."""
+    n = cfg.env.num_envs
+    remaining = max(0, cfg.total_steps - cfg.prefill_iters * n)
+    per_chunk = iters_per_chunk(cfg) * n
+    return -(-remaining // per_chunk)

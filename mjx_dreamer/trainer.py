@@ -1,0 +1,177 @@
+"""Host loop: run jitted chunks, log metrics, checkpoint, resume, stop on NaN."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+
+import jax
+import numpy as np
+
+import envs
+from mjx_dreamer import config as C
+from mjx_dreamer import io
+from mjx_dreamer.train_loop import (
+    agent_key,
+    iters_per_chunk,
+    make_program,
+    num_chunks,
+    training_pools,
+)
+
+EP_KEYS = ("episodes", "return_sum", "length_sum")
+
+
+class NonFiniteError(RuntimeError):
+    """A NaN/Inf loss stopped the run (the last good checkpoint is kept)."""
+
+
+def default_run_dir(cfg: C.Config) -> str:
+    """runs/<env>-<obs>-<mode>-<settings>-s<seeds>-<time>."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    settings = "+".join(cfg.setting)
+    seeds = "+".join(str(s) for s in cfg.seeds)
+    return os.path.join(
+        "runs", f"{cfg.env.name}-{cfg.env.obs}-{cfg.mode}-{settings}-s{seeds}-{stamp}"
+    )
+
+
+def resolve(argv: list[str]) -> C.Config:
+    """Parse argv; with resume=<dir> start from that run's config.json (steps may grow)."""
+    resume = next((a.split("=", 1)[1] for a in argv if a.startswith("resume=")), "")
+    if not resume:
+        cfg = C.parse(argv)
+        return dataclasses.replace(cfg, run_dir=cfg.run_dir or default_run_dir(cfg))
+    path = os.path.join(resume, "config.json")
+    if not os.path.isfile(path):
+        raise io.CheckpointError(f"cannot resume: no config.json in {resume}")
+    with open(path) as f:
+        base = C.from_dict(json.load(f))
+    rest = [a for a in argv if not a.startswith("resume=")]
+    allowed = ("train.steps", "steps", "progress", "train.checkpoint_every")
+    for a in rest:
+        if a.split("=", 1)[0] not in allowed:
+            raise C.ConfigError(f"with resume= only {allowed} may change, not {a!r}")
+    cfg = C.parse(rest, base=base)
+    return dataclasses.replace(cfg, run_dir=resume, resume=resume)
+
+
+def _reduce(metrics: dict) -> tuple[dict, dict]:
+    """Chunk metrics (leaves [G, blocks]) -> (means over agents, per-agent lists)."""
+    m = jax.device_get(metrics)
+    per_agent = {k: np.asarray(v).mean(axis=1) for k, v in m.items() if k not in EP_KEYS}
+    if "episodes" in m:
+        eps = np.asarray(m["episodes"]).reshape(len(next(iter(m.values()))), -1).sum(1)
+        ret = np.asarray(m["return_sum"]).reshape(eps.shape[0], -1).sum(1)
+        length = np.asarray(m["length_sum"]).reshape(eps.shape[0], -1).sum(1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            per_agent["env/return"] = np.where(eps > 0, ret / eps, np.nan)
+            per_agent["env/length"] = np.where(eps > 0, length / eps, np.nan)
+        per_agent["env/episodes"] = eps
+    means = {k: float(np.nanmean(v)) if np.isfinite(v).any() else None
+             for k, v in per_agent.items()}
+    lists = {k: [None if not np.isfinite(x) else float(x) for x in v]
+             for k, v in per_agent.items()}
+    return means, lists
+
+
+def _check_finite(lists: dict, chunk: int, env_steps: int, last_good: int | None):
+    for k, vals in lists.items():
+        if k.startswith("env/"):
+            continue
+        bad = [i for i, v in enumerate(vals) if v is None]
+        if bad:
+            where = f"last good checkpoint at env step {last_good}" if last_good is not None else "no checkpoint was written"
+            raise NonFiniteError(
+                f"non-finite loss {k} in chunk {chunk} (env step {env_steps}, agent {bad[0]}); "
+                f"run stopped, {where}"
+            )
+
+
+def _tensorboard(run_dir: str):
+    try:
+        from tensorboardX import SummaryWriter
+    except ImportError:  # optional on machines without it (e.g. the GPU image)
+        return None
+    return SummaryWriter(os.path.join(run_dir, "tb"))
+
+
+def _progress(cfg: C.Config, start: int):
+    if not cfg.progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=cfg.total_steps, initial=start, unit="step", dynamic_ncols=True,
+                desc=f"{cfg.env.name}/{cfg.mode}", file=sys.stderr)
+
+
+def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
+    """Train every agent of cfg to cfg.total_steps env steps; returns the run dir."""
+    run_dir = cfg.run_dir or default_run_dir(cfg)
+    os.makedirs(run_dir, exist_ok=True)
+    io.atomic_write(os.path.join(run_dir, "config.json"), C.dumps(cfg).encode())
+    env = envs.make(cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal)
+    program = make_program(cfg, env)
+    pools = training_pools(cfg, env)
+    keys = np.stack([np.asarray(agent_key(seed)) for _, seed in cfg.agents])
+    log = io.JsonlWriter(os.path.join(run_dir, "metrics.jsonl"))
+    n, per_chunk = cfg.env.num_envs, iters_per_chunk(cfg) * cfg.env.num_envs
+    total_chunks = num_chunks(cfg)
+
+    if cfg.resume:
+        template = jax.eval_shape(program.init, keys, pools)
+        runner, meta = io.load_checkpoint(run_dir, template)
+        chunk, env_steps = meta["chunk"], meta["env_steps"]
+        log.truncate_after("env_steps", env_steps)
+    else:
+        runner = program.init(keys, pools)
+        t0 = time.time()
+        runner, ep = program.prefill(runner)
+        chunk, env_steps = 0, cfg.prefill_iters * n
+        means, lists = _reduce({k: v[:, None] for k, v in ep.items()})
+        log.write({"chunk": 0, "phase": "prefill", "env_steps": env_steps,
+                   "time": time.time() - t0, **means})
+        io.save_checkpoint(run_dir, runner, {"chunk": 0, "env_steps": env_steps})
+    last_good = env_steps
+    tb, bar = _tensorboard(run_dir), _progress(cfg, env_steps)
+    try:
+        while chunk < total_chunks:
+            t0 = time.time()
+            runner, metrics = program.train_chunk(runner)
+            means, lists = _reduce(metrics)
+            dt = time.time() - t0
+            chunk, env_steps = chunk + 1, env_steps + per_chunk
+            _check_finite(lists, chunk, env_steps, last_good)
+            fps = per_chunk * len(cfg.agents) / dt
+            log.write({"chunk": chunk, "phase": "train", "env_steps": env_steps, "time": dt,
+                       "fps": fps, **means, "per_agent": lists})
+            if tb is not None:
+                for k, v in means.items():
+                    if v is not None:
+                        tb.add_scalar(k, v, env_steps)
+                tb.add_scalar("env/fps", fps, env_steps)
+            if chunk % cfg.train.checkpoint_every == 0 or chunk == total_chunks:
+                io.save_checkpoint(run_dir, runner, {"chunk": chunk, "env_steps": env_steps})
+                last_good = env_steps
+            if plant_nan_after_chunk == chunk:  # test hook: poison the params
+                runner = runner._replace(agent=jax.tree.map(
+                    lambda x: x * np.nan if np.issubdtype(x.dtype, np.floating) else x,
+                    runner.agent))
+            if bar is not None:
+                bar.update(per_chunk)
+                bar.set_postfix(fps=f"{fps:.0f}", ret=_fmt(means.get("env/return")),
+                                wm=_fmt(means.get("wm/loss")),
+                                actor=_fmt(means.get("actor/loss")))
+    finally:
+        if bar is not None:
+            bar.close()
+        if tb is not None:
+            tb.close()
+    return run_dir
+
+
+def _fmt(x) -> str:
+    return "-" if x is None else f"{x:.3g}"

@@ -1,0 +1,42 @@
+"""Train contextual DreamerV3 agents: ``python train.py env=walker mode=crssm [key=value ...]``."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+
+def main(argv: list[str]) -> int:
+    from mjx_dreamer import config as C
+
+    if any(a in ("-h", "--help", "help") for a in argv):
+        print(C.help_text())
+        return 0
+    try:
+        from mjx_dreamer import io, trainer
+
+        cfg = trainer.resolve(argv)
+    except (C.ConfigError, ValueError, OSError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    _enable_compile_cache()
+    try:
+        run_dir = trainer.train(cfg)
+    except (trainer.NonFiniteError, io.CheckpointError, C.ConfigError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    print(f"done: {run_dir}")
+    return 0
+
+
+def _enable_compile_cache() -> None:
+    # Walker jits take 5-20 s on a CPU; the persistent cache makes reruns start fast.
+    import jax
+
+    cache = os.environ.get("MJX_DREAMER_CACHE", os.path.expanduser("~/.cache/mjx_dreamer_jax"))
+    jax.config.update("jax_compilation_cache_dir", cache)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
