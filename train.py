@@ -33,7 +33,9 @@ def _enable_compile_cache() -> None:
     # Walker jits take 5-20 s on a CPU; the persistent cache makes reruns start fast.
     import jax
 
-    cache = os.environ.get("MJX_DREAMER_CACHE", os.path.expanduser("~/.cache/mjx_dreamer_jax"))
+    cache = os.environ.get(
+        "MJX_DREAMER_CACHE", os.path.expanduser("~/.cache/mjx_dreamer_jax")
+    )
     jax.config.update("jax_compilation_cache_dir", cache)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 

@@ -126,3 +126,148 @@ _XML = f"""
   </sensor>
 </mujoco>
 """
+
+_LIMITED_JOINTS = slice(3, 9)  # the six leg hinges; rootz/rootx/rooty are unlimited
+_CAPSULES = slice(1, 8)  # geom ids of the 7 walker capsules (0 is the floor)
+
+
+def make_mj_model(context=None) -> mujoco.MjModel:
+    """C MuJoCo model with a physical context [2] (default context if None) applied."""
+    m = mujoco.MjModel.from_xml_string(_XML)
+    if context is not None:
+        g, s = CONTEXTS.validate(context).astype(np.float64)
+        m.opt.gravity[:] = (0.0, 0.0, -g)
+        m.actuator_gear[:, 0] = np.asarray(DEFAULT_GEAR) * s
+    return m
+
+
+def make_mjx_model() -> mjx.Model:
+    """MJX model of the default context (impl='jax', never warp)."""
+    return mjx.put_model(make_mj_model(), impl="jax")
+
+
+def apply_context(model: mjx.Model, context: Array) -> mjx.Model:
+    """Pure: model with gravity (0, 0, -context[0]) and gears DEFAULT_GEAR * context[1]."""
+    context = jnp.asarray(context, jnp.float32)
+    gravity = jnp.zeros(3, jnp.float32).at[2].set(-context[0])
+    gear = jnp.asarray(model.actuator_gear).at[:, 0].set(
+        jnp.asarray(DEFAULT_GEAR, jnp.float32) * context[1]
+    )
+    # Only these two leaves change, so a vmap over contexts batches nothing else.
+    return model.tree_replace({"opt.gravity": gravity, "actuator_gear": gear})
+
+
+def tolerance(
+    x: Array,
+    lo: float,
+    hi: float,
+    margin: float,
+    value_at_margin: float = 0.1,
+    sigmoid: str = "gaussian",
+) -> Array:
+    """dm_control rewards.tolerance for margin > 0 (gaussian | linear), elementwise."""
+    x = jnp.asarray(x, jnp.float32)
+    in_bounds = (lo <= x) & (x <= hi)
+    d = jnp.where(x < lo, lo - x, x - hi) / margin
+    if sigmoid == "gaussian":
+        k = np.sqrt(-2.0 * np.log(value_at_margin))
+        value = jnp.exp(-0.5 * (d * k) ** 2)
+    elif sigmoid == "linear":
+        scaled = d * (1.0 - value_at_margin)
+        value = jnp.where(jnp.abs(scaled) < 1.0, 1.0 - scaled, 0.0)
+    else:
+        raise ValueError(f"unknown sigmoid {sigmoid!r}")
+    return jnp.where(in_bounds, 1.0, value)
+
+
+def walk_reward(height: Array, torso_zz: Array, com_vx: Array) -> Array:
+    """dm_control walker-walk reward [...] from torso z, torso R_zz and COM x-velocity."""
+    standing = tolerance(height, STAND_HEIGHT, np.inf, STAND_HEIGHT / 2)
+    upright = (1.0 + torso_zz) / 2.0
+    stand = (3.0 * standing + upright) / 4.0
+    move = tolerance(
+        com_vx, MOVE_SPEED, np.inf, MOVE_SPEED / 2, 0.5, sigmoid="linear"
+    )  # = clip(com_vx, 0, 1) for move speed 1
+    return stand * (5.0 * move + 1.0) / 6.0
+
+
+def observe(data: mjx.Data) -> Array:
+    """24-dim dm_control observation [24]: (R_xx, R_xz) of 7 bodies, torso z, qvel."""
+    xmat = data.xmat[1:8]
+    orientations = jnp.stack([xmat[:, 0, 0], xmat[:, 0, 2]], axis=-1).reshape(14)
+    height = data.xpos[1, 2:3]
+    return jnp.concatenate([orientations, height, data.qvel]).astype(jnp.float32)
+
+
+def reward(data: mjx.Data) -> Array:
+    """Walk reward [] of a synced state (see _sync); COM velocity from the sensor."""
+    return walk_reward(data.xpos[1, 2], data.xmat[1, 2, 2], data.sensordata[0])
+
+
+def _sync(model: mjx.Model, data: mjx.Data) -> mjx.Data:
+    # mjx.step leaves xpos/xmat/sensors at the pre-integration state. dm_control's
+    # legacy step ends with mj_step1, so observations and rewards see the state
+    # after the last substep: recompute kinematics and velocity sensors (cheap, no
+    # collision or solver; the next mjx.step redoes the full forward anyway).
+    data = mjx.kinematics(model, data)
+    data = mjx.com_pos(model, data)
+    data = mjx.com_vel(model, data)
+    return mjx.sensor_vel(model, data)
+
+
+def capsule_segments(data: mjx.Data, half_lengths: Array) -> tuple[Array, Array]:
+    """World x-z end points (seg_a [7, 2], seg_b [7, 2]) of the 7 walker capsules."""
+    pos = data.geom_xpos[_CAPSULES]
+    axis = data.geom_xmat[_CAPSULES, :, 2]  # capsule axis = geom-frame z
+    a = pos - half_lengths[:, None] * axis
+    b = pos + half_lengths[:, None] * axis
+    return a[:, (0, 2)], b[:, (0, 2)]
+
+
+def make_physics() -> Physics:
+    """Physics record of the contextual Walker (obs [24], action [6] in [-1, 1])."""
+    mj_model = make_mj_model()
+    model = mjx.put_model(mj_model, impl="jax")
+    data0 = mjx.make_data(model, impl="jax")
+    lo = jnp.asarray(mj_model.jnt_range[_LIMITED_JOINTS, 0], jnp.float32)
+    hi = jnp.asarray(mj_model.jnt_range[_LIMITED_JOINTS, 1], jnp.float32)
+    radius = jnp.asarray(mj_model.geom_size[_CAPSULES, 0], jnp.float32)
+    half_lengths = jnp.asarray(mj_model.geom_size[_CAPSULES, 1], jnp.float32)
+
+    def reset(key: Array, context: Array) -> mjx.Data:
+        """(key, context[2]) -> dm_control random pose at rest, forwarded."""
+        k_rot, k_jnt = jax.random.split(key)
+        rooty = jax.random.uniform(k_rot, (1,), minval=-jnp.pi, maxval=jnp.pi)
+        hinges = jax.random.uniform(k_jnt, (6,), minval=lo, maxval=hi)
+        # rootz and rootx are unlimited slides: dm_control leaves them at 0.
+        qpos = jnp.concatenate([jnp.zeros(2), rooty, hinges])
+        data = data0.replace(qpos=qpos, qvel=jnp.zeros(model.nv))
+        return mjx.forward(apply_context(model, context), data)
+
+    def step(data: mjx.Data, action: Array, context: Array):
+        """(data, action[6], context[2]) -> (data', reward[], terminated[] = False)."""
+        m = apply_context(model, context)
+        data = data.replace(ctrl=jnp.clip(action, -1.0, 1.0).astype(jnp.float32))
+        data = jax.lax.fori_loop(0, N_SUBSTEPS, lambda _, d: mjx.step(m, d), data)
+        data = _sync(m, data)
+        return data, reward(data), jnp.zeros((), bool)
+
+    def render(data: mjx.Data, context: Array) -> Array:
+        """(data, context[2]) -> [64, 64, 3] uint8 side view tracking the COM."""
+        from envs import render as _render  # written separately; import when used
+
+        seg_a, seg_b = capsule_segments(data, half_lengths)
+        return _render.walker_frame(seg_a, seg_b, radius, data.subtree_com[1, 0])
+
+    return Physics(
+        name="walker",
+        obs_size=24,
+        action_size=6,
+        discrete=False,
+        episode_length=EPISODE_LENGTH,
+        contexts=CONTEXTS,
+        reset=reset,
+        step=step,
+        observe=observe,
+        render=render,
+    )

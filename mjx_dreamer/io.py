@@ -57,7 +57,9 @@ def load_checkpoint(run_dir: str, template: Any) -> tuple[Any, dict]:
         meta = json.loads(payload["meta"])
         stored = payload["leaves"]
     except Exception as e:  # msgpack raises many types on truncated data
-        raise CheckpointError(f"corrupt checkpoint {path}: {type(e).__name__}") from None
+        raise CheckpointError(
+            f"corrupt checkpoint {path}: {type(e).__name__}"
+        ) from None
     specs, treedef = jax.tree.flatten(template)
     if len(stored) != len(specs):
         raise CheckpointError(
@@ -93,7 +95,10 @@ class JsonlWriter:
         with open(self.path) as f:
             rows = [json.loads(line) for line in f if line.strip()]
         keep = [r for r in rows if r.get(key, 0) <= value]
-        atomic_write(self.path, "".join(json.dumps(r, sort_keys=True) + "\n" for r in keep).encode())
+        atomic_write(
+            self.path,
+            "".join(json.dumps(r, sort_keys=True) + "\n" for r in keep).encode(),
+        )
 
 
 def read_jsonl(path: str) -> list[dict]:

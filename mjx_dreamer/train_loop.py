@@ -77,7 +77,9 @@ def make_program(cfg: Config, env: Env) -> Program:
     def init(key: Array, pool: Array) -> Runner:
         k_agent, k_env, k_loop = jax.random.split(jax.random.fold_in(key, 2), 3)
         state = agent.init(k_agent)
-        env_state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_env, n), pool)
+        env_state = jax.vmap(env.reset, in_axes=(0, None))(
+            jax.random.split(k_env, n), pool
+        )
         row = _row(env_state, jnp.zeros((n, env.action_size), jnp.float32))
         return Runner(
             agent=state,
@@ -107,15 +109,23 @@ def make_program(cfg: Config, env: Env) -> Program:
             carry, action = runner.carry, agent.random_action(k_act, n)
         else:
             carry, action = agent.act(
-                runner.agent, runner.carry, st.obs, st.image, normalize(st.context),
-                st.is_first, k_act,
+                runner.agent,
+                runner.carry,
+                st.obs,
+                st.image,
+                normalize(st.context),
+                st.is_first,
+                k_act,
             )
         # DreamerV3 stores a zero action on is_last rows (the env resets next).
         action = jnp.where(st.is_last[:, None], 0.0, action)
         replay = rb.add(runner.replay, _row(st, action))
         env_state = step_all(st, action)
         runner = runner._replace(
-            env_state=env_state, carry=carry, replay=replay, key=key,
+            env_state=env_state,
+            carry=carry,
+            replay=replay,
+            key=key,
             env_steps=runner.env_steps + n,
         )
         return runner, _episode_stats(env_state)
@@ -134,7 +144,9 @@ def make_program(cfg: Config, env: Env) -> Program:
         runner, ep = jax.lax.scan(
             lambda r, _: env_iteration(r, False), runner, None, iters_per_block
         )
-        runner, metrics = jax.lax.scan(lambda r, _: learn(r), runner, None, updates_per_block)
+        runner, metrics = jax.lax.scan(
+            lambda r, _: learn(r), runner, None, updates_per_block
+        )
         ep = jax.tree.map(lambda x: x.sum(0), ep)
         metrics = jax.tree.map(lambda x: x.mean(0), metrics)
         return runner, {**metrics, **ep}

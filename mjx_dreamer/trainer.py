@@ -62,7 +62,9 @@ def resolve(argv: list[str]) -> C.Config:
 def _reduce(metrics: dict) -> tuple[dict, dict]:
     """Chunk metrics (leaves [G, blocks]) -> (means over agents, per-agent lists)."""
     m = jax.device_get(metrics)
-    per_agent = {k: np.asarray(v).mean(axis=1) for k, v in m.items() if k not in EP_KEYS}
+    per_agent = {
+        k: np.asarray(v).mean(axis=1) for k, v in m.items() if k not in EP_KEYS
+    }
     if "episodes" in m:
         eps = np.asarray(m["episodes"]).reshape(len(next(iter(m.values()))), -1).sum(1)
         ret = np.asarray(m["return_sum"]).reshape(eps.shape[0], -1).sum(1)
@@ -71,10 +73,14 @@ def _reduce(metrics: dict) -> tuple[dict, dict]:
             per_agent["env/return"] = np.where(eps > 0, ret / eps, np.nan)
             per_agent["env/length"] = np.where(eps > 0, length / eps, np.nan)
         per_agent["env/episodes"] = eps
-    means = {k: float(np.nanmean(v)) if np.isfinite(v).any() else None
-             for k, v in per_agent.items()}
-    lists = {k: [None if not np.isfinite(x) else float(x) for x in v]
-             for k, v in per_agent.items()}
+    means = {
+        k: float(np.nanmean(v)) if np.isfinite(v).any() else None
+        for k, v in per_agent.items()
+    }
+    lists = {
+        k: [None if not np.isfinite(x) else float(x) for x in v]
+        for k, v in per_agent.items()
+    }
     return means, lists
 
 
@@ -84,7 +90,11 @@ def _check_finite(lists: dict, chunk: int, env_steps: int, last_good: int | None
             continue
         bad = [i for i, v in enumerate(vals) if v is None]
         if bad:
-            where = f"last good checkpoint at env step {last_good}" if last_good is not None else "no checkpoint was written"
+            where = (
+                f"last good checkpoint at env step {last_good}"
+                if last_good is not None
+                else "no checkpoint was written"
+            )
             raise NonFiniteError(
                 f"non-finite loss {k} in chunk {chunk} (env step {env_steps}, agent {bad[0]}); "
                 f"run stopped, {where}"
@@ -104,8 +114,14 @@ def _progress(cfg: C.Config, start: int):
         return None
     from tqdm import tqdm
 
-    return tqdm(total=cfg.total_steps, initial=start, unit="step", dynamic_ncols=True,
-                desc=f"{cfg.env.name}/{cfg.mode}", file=sys.stderr)
+    return tqdm(
+        total=cfg.total_steps,
+        initial=start,
+        unit="step",
+        dynamic_ncols=True,
+        desc=f"{cfg.env.name}/{cfg.mode}",
+        file=sys.stderr,
+    )
 
 
 def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
@@ -113,7 +129,9 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
     run_dir = cfg.run_dir or default_run_dir(cfg)
     os.makedirs(run_dir, exist_ok=True)
     io.atomic_write(os.path.join(run_dir, "config.json"), C.dumps(cfg).encode())
-    env = envs.make(cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal)
+    env = envs.make(
+        cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal
+    )
     program = make_program(cfg, env)
     pools = training_pools(cfg, env)
     keys = np.stack([np.asarray(agent_key(seed)) for _, seed in cfg.agents])
@@ -132,8 +150,15 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
         runner, ep = program.prefill(runner)
         chunk, env_steps = 0, cfg.prefill_iters * n
         means, lists = _reduce({k: v[:, None] for k, v in ep.items()})
-        log.write({"chunk": 0, "phase": "prefill", "env_steps": env_steps,
-                   "time": time.time() - t0, **means})
+        log.write(
+            {
+                "chunk": 0,
+                "phase": "prefill",
+                "env_steps": env_steps,
+                "time": time.time() - t0,
+                **means,
+            }
+        )
         io.save_checkpoint(run_dir, runner, {"chunk": 0, "env_steps": env_steps})
     last_good = env_steps
     tb, bar = _tensorboard(run_dir), _progress(cfg, env_steps)
@@ -146,25 +171,44 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
             chunk, env_steps = chunk + 1, env_steps + per_chunk
             _check_finite(lists, chunk, env_steps, last_good)
             fps = per_chunk * len(cfg.agents) / dt
-            log.write({"chunk": chunk, "phase": "train", "env_steps": env_steps, "time": dt,
-                       "fps": fps, **means, "per_agent": lists})
+            log.write(
+                {
+                    "chunk": chunk,
+                    "phase": "train",
+                    "env_steps": env_steps,
+                    "time": dt,
+                    "fps": fps,
+                    **means,
+                    "per_agent": lists,
+                }
+            )
             if tb is not None:
                 for k, v in means.items():
                     if v is not None:
                         tb.add_scalar(k, v, env_steps)
                 tb.add_scalar("env/fps", fps, env_steps)
             if chunk % cfg.train.checkpoint_every == 0 or chunk == total_chunks:
-                io.save_checkpoint(run_dir, runner, {"chunk": chunk, "env_steps": env_steps})
+                io.save_checkpoint(
+                    run_dir, runner, {"chunk": chunk, "env_steps": env_steps}
+                )
                 last_good = env_steps
             if plant_nan_after_chunk == chunk:  # test hook: poison the params
-                runner = runner._replace(agent=jax.tree.map(
-                    lambda x: x * np.nan if np.issubdtype(x.dtype, np.floating) else x,
-                    runner.agent))
+                runner = runner._replace(
+                    agent=jax.tree.map(
+                        lambda x: (
+                            x * np.nan if np.issubdtype(x.dtype, np.floating) else x
+                        ),
+                        runner.agent,
+                    )
+                )
             if bar is not None:
                 bar.update(per_chunk)
-                bar.set_postfix(fps=f"{fps:.0f}", ret=_fmt(means.get("env/return")),
-                                wm=_fmt(means.get("wm/loss")),
-                                actor=_fmt(means.get("actor/loss")))
+                bar.set_postfix(
+                    fps=f"{fps:.0f}",
+                    ret=_fmt(means.get("env/return")),
+                    wm=_fmt(means.get("wm/loss")),
+                    actor=_fmt(means.get("actor/loss")),
+                )
     finally:
         if bar is not None:
             bar.close()

@@ -1,0 +1,225 @@
+"""Pure-JAX planar rasteriser: 64x64x3 uint8 frames of CartPole and Walker.
+
+Every shape is evaluated per pixel by broadcasting the pixel grid [64, 64, 1] against the
+shapes [K] with elementwise ops only: on the CPU a matrix-product formulation was ~10x
+slower because XLA did not fuse it (platform.md, Rendering). Coverage is the exact 1-D
+box-filter overlap along each shape axis, so thin (~1 px) features still show as partial
+colour, as with the authors' PIL bilinear resize (benchmark.md 7).
+
+Coordinates: continuous pixel coords (u, v) = (column, row); pixel (r, c) has centre
+(c + 0.5, r + 0.5); v grows downward.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.ndimage
+
+Array = jax.Array
+SIZE = 64
+
+# --- CartPole: gym's 600x400 (W x H) pygame image, resized to 64x64 --------------------
+_GYM_W, _GYM_H = 600.0, 400.0
+SX = SIZE / _GYM_W  # native px -> output px, horizontal (0.1067)
+SY = SIZE / _GYM_H  # vertical (0.16): 1.5x more than SX, the resize squash
+SQUASH = SY / SX  # 1.5
+_GYM_SCALE = _GYM_W / 4.8  # 125 native px per metre: fixed view x in [-2.4, 2.4]
+CART_PX_PER_M = _GYM_SCALE * SX  # 13.33 output px per metre of cart travel
+POLE_PX_PER_M = _GYM_SCALE * SY  # 20 output px per metre when upright: 40 L px
+TRACK_V = 48.5  # track line centre: row 48 (gym: 100 native px above the bottom)
+_CART_HW, _CART_HH = 25.0 * SX, 15.0 * SY  # half sizes of the 50x30 cart: 2.67, 2.4
+_AXLE_OFFSET = 7.5 * SY  # pivot sits cartheight/4 above the cart centre
+_POLE_HW = 5.0  # pole half-width, native px (10 px wide -> ~1.07 output px)
+_AXLE_R = 5.0  # axle radius, native px
+
+WHITE = (255, 255, 255)
+BLACK = (0, 0, 0)
+POLE_RGB = (202, 152, 101)  # gym's tan
+AXLE_RGB = (129, 132, 203)  # gym's blue-grey
+
+# --- Walker: side view, 4:3 of world squashed to the square (as dm_control 320x240) ---
+VIEW_W = 3.2  # metres across the frame, centred on cam_x
+VIEW_Z = (-0.35, 2.05)  # z at the bottom and top edges
+WALKER_PX_PER_M_X = SIZE / VIEW_W  # 20
+WALKER_PX_PER_M_Z = SIZE / (VIEW_Z[1] - VIEW_Z[0])  # 26.7
+FLOOR_TILE = 0.25  # checker tile size in metres (world-fixed, so it scrolls)
+BODY_RGB = (0.7, 0.5, 0.3)  # dm_control material "self"
+SKY_TOP, SKY_HORIZON = (0.4, 0.6, 0.8), (0.08, 0.12, 0.2)  # dm_control-like gradient
+FLOOR_RGB = ((0.12, 0.22, 0.36), (0.26, 0.4, 0.56))  # two checker blues
+_AMBIENT = 0.45  # headlight ambient (dm_control 0.4); the rest is tube-like diffuse
+
+
+def _grid() -> tuple[Array, Array]:
+    """Pixel-centre coords (u, v), each [64, 64, 1], so they broadcast against [K]."""
+    c = jnp.arange(SIZE, dtype=jnp.float32) + 0.5
+    return c[None, :, None], c[:, None, None]
+
+
+def interval_coverage(t: Array, half: Array) -> Array:
+    """Overlap of a unit pixel centred at offset t with the interval [-half, half]; 0..1."""
+    # Exact 1-D box filter; unlike clip(0.5 - sdf) it stays right for widths below 1 px.
+    return jnp.clip(jnp.minimum(t + 0.5, half) - jnp.maximum(t - 0.5, -half), 0.0, 1.0)
+
+
+def over(dst: Array, rgb: Array, alpha: Array) -> Array:
+    """Composite colour rgb [..., 3] with coverage alpha [..., 1] over dst [..., 3]."""
+    return dst * (1.0 - alpha) + rgb * alpha
+
+
+def segment_distance(p: Array, a: Array, b: Array) -> tuple[Array, Array]:
+    """Distance [...] from points p [..., 2] to segments a->b [..., 2], and offset [..., 2]."""
+    ab = b - a
+    t = jnp.sum((p - a) * ab, -1) / jnp.maximum(jnp.sum(ab * ab, -1), 1e-12)
+    d = p - (a + jnp.clip(t, 0.0, 1.0)[..., None] * ab)
+    return jnp.sqrt(jnp.sum(d * d, -1) + 1e-12), d
+
+
+def _to_uint8(img: Array) -> Array:
+    return jnp.clip(jnp.round(img), 0.0, 255.0).astype(jnp.uint8)
+
+
+def cartpole_frame(x: Array, theta: Array, length: Array) -> Array:
+    """Cart position x [], pole angle theta [] (+ leans to +x), half-length [] -> [64, 64, 3] u8."""
+    u, v = _grid()
+    x, theta, length = (jnp.asarray(a, jnp.float32) for a in (x, theta, length))
+    cu = (x + 2.4) * CART_PX_PER_M  # cart centre column (continuous)
+    img = jnp.full((SIZE, SIZE, 3), 255.0, jnp.float32)
+
+    cart = interval_coverage(u - cu, _CART_HW) * interval_coverage(v - TRACK_V, _CART_HH)
+    img = over(img, jnp.asarray(BLACK, jnp.float32), cart)
+
+    # Pole: gym's 10 x 250L native-px box from 5 px below the pivot, rotated by theta,
+    # then squashed by (SX, SY). Measure along/across in native px, and divide by the
+    # gradient norm of each coordinate w.r.t. output px to get output-px distances.
+    pv = TRACK_V - _AXLE_OFFSET
+    dx, dy = (u - cu) / SX, -(v - pv) / SY  # native offsets from the pivot, y up
+    s, c = jnp.sin(theta), jnp.cos(theta)
+    along, across = dx * s + dy * c, dx * c - dy * s
+    g_along = jnp.sqrt((s / SX) ** 2 + (c / SY) ** 2)
+    g_across = jnp.sqrt((c / SX) ** 2 + (s / SY) ** 2)
+    pole_len = 2.0 * length * _GYM_SCALE  # native px
+    mid, half = 0.5 * pole_len - _POLE_HW, 0.5 * pole_len
+    pole = interval_coverage((along - mid) / g_along, half / g_along)
+    pole = pole * interval_coverage(across / g_across, _POLE_HW / g_across)
+    img = over(img, jnp.asarray(POLE_RGB, jnp.float32), pole)
+
+    # Axle: a circle of radius 5 native px (an ellipse 0.53 x 0.8 output px).
+    ru, rv = _AXLE_R * SX, _AXLE_R * SY
+    q = jnp.sqrt(((u - cu) / ru) ** 2 + ((v - pv) / rv) ** 2 + 1e-12)
+    grad = jnp.sqrt(((u - cu) / ru**2) ** 2 + ((v - pv) / rv**2) ** 2 + 1e-12) / q
+    axle = jnp.clip(0.5 - (q - 1.0) / grad, 0.0, 1.0)
+    img = over(img, jnp.asarray(AXLE_RGB, jnp.float32), axle)
+
+    track = interval_coverage(v - TRACK_V, 0.5)  # gym draws it last, full width
+    img = over(img, jnp.asarray(BLACK, jnp.float32), track)
+    return _to_uint8(img)
+
+
+def _soft_sign(phase: Array, tile_px: Array) -> Array:
+    """Anti-aliased square wave (+-1) of a coordinate in tiles; tile_px = px per tile."""
+    # sin(pi*phase) * tile/pi ~ signed distance (tiles) to the nearest edge near edges.
+    return jnp.clip(jnp.sin(jnp.pi * phase) * tile_px / jnp.pi, -1.0, 1.0)
+
+
+def walker_background(cam_x: Array) -> Array:
+    """Sky gradient plus the world-fixed checker floor (z < 0) for camera x [] -> [64, 64, 3]."""
+    u, v = _grid()
+    u, v = u[..., 0], v[..., 0]
+    z = VIEW_Z[1] - v / WALKER_PX_PER_M_Z
+    wx = cam_x + (u - 0.5 * SIZE) / WALKER_PX_PER_M_X
+    z_h = jnp.clip(z / VIEW_Z[1], 0.0, 1.0)[..., None]  # 0 at the horizon, 1 at top
+    sky = jnp.asarray(SKY_HORIZON) + (jnp.asarray(SKY_TOP) - jnp.asarray(SKY_HORIZON)) * z_h
+    # Checker in (x, z): x stripes make forward motion visible; z rows fake depth.
+    chk = _soft_sign(wx / FLOOR_TILE, FLOOR_TILE * WALKER_PX_PER_M_X)
+    chk = chk * _soft_sign(z / (0.5 * FLOOR_TILE), 0.5 * FLOOR_TILE * WALKER_PX_PER_M_Z)
+    t = (0.5 + 0.5 * chk)[..., None]
+    floor = jnp.asarray(FLOOR_RGB[0]) + (jnp.asarray(FLOOR_RGB[1]) - jnp.asarray(FLOOR_RGB[0])) * t
+    floor_a = jnp.clip(0.5 - z * WALKER_PX_PER_M_Z, 0.0, 1.0)[..., None]  # AA horizon
+    return over(sky, floor, floor_a)
+
+
+def walker_frame(
+    seg_a: Array, seg_b: Array, radius: Array, cam_x: Array, shade: Array | None = None
+) -> Array:
+    """Capsules seg_a/seg_b [K, 2] world (x, z), radius [K], camera x [] -> [64, 64, 3] u8.
+
+    Capsule 0 is in front and K-1 at the back. shade [K] scales each body's colour; the
+    default is 1.0 for the first (K+1)//2 capsules and 0.7 for the rest, which in
+    dm_control's body order (torso, right thigh/leg/foot, left thigh/leg/foot) puts the
+    near (right) limbs bright over the dimmer far (left) limbs.
+    """
+    seg_a, seg_b = jnp.asarray(seg_a, jnp.float32), jnp.asarray(seg_b, jnp.float32)
+    radius, cam_x = jnp.asarray(radius, jnp.float32), jnp.asarray(cam_x, jnp.float32)
+    k = seg_a.shape[0]
+    if shade is None:
+        shade = jnp.where(jnp.arange(k) < (k + 1) // 2, 1.0, 0.7)
+    u, v = _grid()
+    # Camera-relative world coords, so shifting bodies and camera together is exact.
+    p = jnp.stack(
+        [
+            jnp.broadcast_to((u - 0.5 * SIZE) / WALKER_PX_PER_M_X, (SIZE, SIZE, 1)),
+            jnp.broadcast_to(VIEW_Z[1] - v / WALKER_PX_PER_M_Z, (SIZE, SIZE, 1)),
+        ],
+        -1,
+    )  # [64, 64, 1, 2]
+    rel = jnp.array([1.0, 0.0], jnp.float32) * cam_x
+    dist, off = segment_distance(p, seg_a - rel, seg_b - rel)  # [64, 64, K]
+    # World distance -> output px along the local normal (the view is anisotropic).
+    n = off / dist[..., None]
+    m_per_px = 1.0 / jnp.sqrt(
+        (n[..., 0] * WALKER_PX_PER_M_X) ** 2 + (n[..., 1] * WALKER_PX_PER_M_Z) ** 2 + 1e-12
+    )
+    sdf_px = (dist - radius) / m_per_px
+    alpha = jnp.clip(0.5 - sdf_px, 0.0, 1.0)  # [64, 64, K]
+    # Headlit tube: brightness ~ normal . view, darkest at the rim.
+    rho = jnp.clip(dist / radius, 0.0, 1.0)
+    light = _AMBIENT + (1.0 - _AMBIENT) * jnp.sqrt(1.0 - rho**2 + 1e-6)
+    rgb = jnp.asarray(BODY_RGB) * (shade * light)[..., None]  # [64, 64, K, 3]
+    # Front-to-back "over": capsule k is seen through the transmittance of 0..k-1.
+    trans = jnp.cumprod(1.0 - alpha, axis=-1)
+    before = jnp.concatenate([jnp.ones_like(trans[..., :1]), trans[..., :-1]], -1)
+    body = jnp.sum((before * alpha)[..., None] * rgb, axis=-2)
+    img = body + trans[..., -1:] * walker_background(cam_x)
+    return _to_uint8(255.0 * img)
+
+
+# --- host-side analysis -----------------------------------------------------------------
+_W = np.asarray(WHITE, np.float32)
+_D = _W - np.asarray(POLE_RGB, np.float32)  # white -> tan direction
+POLE_AREA_PER_PX = 2.0 * _POLE_HW * SX  # pole area (px^2) per output px of length
+# Pole length hidden by the axle and the mixed pivot pixels, calibrated on clean
+# cartpole_frame renders at theta = 0 (L = 0.05..2) so pole_extent_px(frame) ~ 40 L.
+AXLE_HIDDEN_PX = 1.3
+
+
+def pole_alpha(frame: np.ndarray) -> np.ndarray:
+    """Per-pixel pole coverage [64, 64] in 0..1 of a CartPole frame [64, 64, 3] (host)."""
+    f = np.asarray(frame, np.float32)
+    w = _W - f
+    a = (w @ _D) / (_D @ _D)  # position on the white -> tan line
+    resid = np.linalg.norm(w - a[..., None] * _D, axis=-1)
+    # Off-line colours (black cart, track, blue-grey axle, their mixes) are not pole.
+    a = np.where(resid < 0.25 * np.linalg.norm(_D), a, 0.0)
+    return np.clip(a, 0.0, 1.0)
+
+
+def pole_extent_px(frame: np.ndarray) -> float:
+    """Pole length of a CartPole frame [64, 64, 3] in upright-pole px (~40 L), host-side.
+
+    Theta-invariant: the largest connected blob of pole-coloured pixels (plus a 1-px rim
+    for its anti-aliased edges) has mass = length * POLE_AREA_PER_PX whatever the
+    angle, since the squash scales all areas alike; the axle hides AXLE_HIDDEN_PX.
+    Mass also survives the blur of decoded frames, and the blob step drops stray noise.
+    """
+    a = pole_alpha(frame)
+    a = np.where(a >= 0.08, a, 0.0)  # noise floor
+    strong = a >= 0.3
+    labels, n = scipy.ndimage.label(strong, structure=np.ones((3, 3)))
+    if n == 0:
+        return 0.0
+    mass = scipy.ndimage.sum(a, labels, index=np.arange(1, n + 1))
+    blob = labels == (1 + int(np.argmax(mass)))
+    region = scipy.ndimage.binary_dilation(blob, structure=np.ones((3, 3)))
+    return float(np.sum(a[region]) / POLE_AREA_PER_PX + AXLE_HIDDEN_PX)

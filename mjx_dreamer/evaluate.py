@@ -1,0 +1,71 @@
+"""Zero-shot evaluation: agents x contexts x episodes as one jitted, vmapped program."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from envs.base import Env
+from mjx_dreamer.agent import Agent, AgentState
+
+Array = jax.Array
+
+
+class EvalOut(NamedTuple):
+    returns: Array  # [G, K, E] f32 episode returns (G agents, K contexts, E episodes)
+    lengths: Array  # [G, K, E] i32 episode lengths (env steps after the reset row)
+
+
+def make_evaluate(
+    env: Env,
+    agent: Agent,
+    episodes: int,
+    deterministic: bool = False,
+    random_policy: bool = False,
+):
+    """Build jitted evaluate(states[G], contexts[K, C], keys[G, 2]) -> EvalOut."""
+    steps = env.episode_length + 1  # the reset row, then up to episode_length steps
+    normalize = env.contexts.normalize
+
+    def one_agent(state: AgentState, contexts: Array, key: Array) -> EvalOut:
+        k_reset, k_loop = jax.random.split(key)
+        num_contexts = contexts.shape[0]
+        # Each env's pool is its single fixed context: [K*E, 1, C].
+        pools = jnp.repeat(contexts, episodes, axis=0)[:, None, :]
+        n = pools.shape[0]
+        env_state = jax.vmap(env.reset)(jax.random.split(k_reset, n), pools)
+        carry = agent.initial_carry(state, n)
+        zeros = jnp.zeros((n,), jnp.float32)
+        done0 = jnp.zeros((n,), bool)
+
+        def body(c, _):
+            st, pc, done, ret, length, key = c
+            key, k_act = jax.random.split(key)
+            if random_policy:
+                action = agent.random_action(k_act, n)
+            else:
+                pc, action = agent.act(
+                    state,
+                    pc,
+                    st.obs,
+                    st.image,
+                    normalize(st.context),
+                    st.is_first,
+                    k_act,
+                    deterministic,
+                )
+            st = jax.vmap(env.step)(st, action)
+            # Mask each episode after its first is_last (the env would reset next).
+            finish = st.is_last & ~done
+            ret = jnp.where(finish, st.ep_return, ret)
+            length = jnp.where(finish, st.t, length)
+            return (st, pc, done | st.is_last, ret, length, key), None
+
+        init = (env_state, carry, done0, zeros, jnp.zeros((n,), jnp.int32), k_loop)
+        (_, _, _, ret, length, _), _ = jax.lax.scan(body, init, None, steps)
+        shape = (num_contexts, episodes)
+        return EvalOut(ret.reshape(shape), length.reshape(shape))
+
+    return jax.jit(jax.vmap(one_agent, in_axes=(0, None, 0)))

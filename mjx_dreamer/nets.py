@@ -1,0 +1,209 @@
+"""Network building blocks: Dense-LN-SiLU MLPs, conv encoder, image decoder, init helpers.
+
+Every hidden layer is matmul -> LayerNorm (eps 1e-3, f32) -> SiLU with no bias before the
+norm; output layers are affine with a uniform ``outscale`` init (method.md 4.1-4.3).
+``dtype`` is the compute dtype of matmuls/convs; params, LayerNorm and outputs stay f32.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+Array = jax.Array
+LN_EPS = 1e-3  # DreamerV3's LayerNorm eps, not flax's 1e-6
+TRUNC_STD = 0.87962566103423978  # std of a unit normal truncated to +-2
+
+
+def symlog(x: Array) -> Array:
+    """sign(x) log(1 + |x|), elementwise."""
+    return jnp.sign(x) * jnp.log1p(jnp.abs(x))
+
+
+def symexp(x: Array) -> Array:
+    """sign(x) (exp(|x|) - 1), the inverse of symlog."""
+    return jnp.sign(x) * jnp.expm1(jnp.abs(x))
+
+
+def _fans(shape: Sequence[int]) -> tuple[float, float]:
+    """(fan_in, fan_out) with the kernel's leading axes as the receptive field."""
+    receptive = math.prod(shape[:-2]) if len(shape) > 2 else 1
+    return shape[-2] * receptive, shape[-1] * receptive
+
+
+def hidden_init(fan_avg: float | None = None):
+    """Truncated normal (+-2 sigma) with variance 1/fan_avg (method.md 4.3)."""
+
+    def init(key, shape, dtype=jnp.float32):
+        fan = fan_avg if fan_avg is not None else sum(_fans(shape)) / 2
+        std = math.sqrt(1.0 / fan) / TRUNC_STD
+        return std * jax.random.truncated_normal(key, -2.0, 2.0, shape, dtype)
+
+    return init
+
+
+def output_init(outscale: float, fan_avg: float | None = None):
+    """Uniform(-L, L), L = sqrt(3 outscale / fan_avg); outscale 0 gives exact zeros."""
+
+    def init(key, shape, dtype=jnp.float32):
+        if outscale == 0.0:
+            return jnp.zeros(shape, dtype)
+        fan = fan_avg if fan_avg is not None else sum(_fans(shape)) / 2
+        limit = math.sqrt(3.0 * outscale / fan)
+        return jax.random.uniform(key, shape, dtype, -limit, limit)
+
+    return init
+
+
+def layer_norm(x: Array, name: str | None = None) -> Array:
+    """LayerNorm over the last axis in float32 (inside a compact module)."""
+    return nn.LayerNorm(epsilon=LN_EPS, dtype=jnp.float32, name=name)(
+        x.astype(jnp.float32)
+    )
+
+
+class DenseLN(nn.Module):
+    """One hidden layer: x W (no bias) -> LayerNorm -> SiLU."""
+
+    units: int
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, x: Array) -> Array:
+        x = nn.Dense(
+            self.units, use_bias=False, kernel_init=hidden_init(), dtype=self.dtype
+        )(x)
+        return jax.nn.silu(layer_norm(x))
+
+
+class Linear(nn.Module):
+    """Output layer x W + b with uniform outscale init; result in float32."""
+
+    units: int
+    outscale: float = 1.0
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, x: Array) -> Array:
+        x = nn.Dense(
+            self.units,
+            kernel_init=output_init(self.outscale),
+            bias_init=nn.initializers.zeros,
+            dtype=self.dtype,
+        )(x)
+        return x.astype(jnp.float32)
+
+
+class MLP(nn.Module):
+    """``layers`` x DenseLN(``units``); the last hidden layer is the output (no head)."""
+
+    layers: int
+    units: int
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, x: Array) -> Array:
+        for _ in range(self.layers):
+            x = DenseLN(self.units, self.dtype)(x)
+        return x
+
+
+class ConvEncoder(nn.Module):
+    """[..., 64, 64, 3] uint8 -> [..., 16 * 8 * depth]: 4 x (conv k4 s2, LN, SiLU)."""
+
+    depth: int
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, image: Array) -> Array:
+        lead = image.shape[:-3]
+        x = image.reshape((-1,) + image.shape[-3:]).astype(jnp.float32) / 255.0 - 0.5
+        stages = int(math.log2(image.shape[-2])) - 2  # down to 4 x 4
+        for i in range(stages):
+            x = nn.Conv(
+                self.depth * 2**i,
+                (4, 4),
+                strides=(2, 2),
+                padding="SAME",
+                use_bias=False,
+                kernel_init=hidden_init(),
+                dtype=self.dtype,
+            )(x)
+            x = jax.nn.silu(layer_norm(x))
+        return x.reshape(lead + (-1,))
+
+
+def depth_to_space(y: Array, n: int) -> Array:
+    """Interleave the 4 phase groups of a [B, n+1, n+1, 4, C] conv into [B, 2n, 2n, C].
+
+    Output pixel (2m + py, 2k + px) is phase (py, px) of window (m + py, k + px).
+    """
+    rows = []
+    for py in range(2):
+        cols = [y[:, py : py + n, px : px + n, 2 * py + px] for px in range(2)]
+        row = jnp.stack(cols, axis=3)  # [B, n, n, 2, C]
+        rows.append(row.reshape(row.shape[0], n, 2 * n, row.shape[-1]))
+    out = jnp.stack(rows, axis=2)  # [B, n, 2, 2n, C]
+    return out.reshape(out.shape[0], 2 * n, 2 * n, out.shape[-1])
+
+
+class Upsample(nn.Module):
+    """Transposed conv k4 s2 'SAME' written as a 2x2 conv + depth-to-space.
+
+    Each output phase of a k4 s2 transposed conv reads a 2x2 input window, so one
+    2x2 VALID conv on the 1-padded input with 4 x C outputs (one group per phase)
+    spans exactly the same function class with the same parameter count (16 Cin Cout).
+    The init uses the transposed conv's fan (k = 4). Flax's ConvTranspose backward is
+    about 10x slower on the CPU (platform.md), which is why it is not used.
+    """
+
+    features: int
+    outscale: float | None = None  # None: hidden layer (trunc-normal, no bias)
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, x: Array) -> Array:
+        n, cin = x.shape[1], x.shape[-1]
+        fan_avg = 16 * (cin + self.features) / 2
+        hidden = self.outscale is None
+        kinit = hidden_init(fan_avg) if hidden else output_init(self.outscale, fan_avg)
+        x = jnp.pad(x, ((0, 0), (1, 1), (1, 1), (0, 0)))
+        y = nn.Conv(
+            4 * self.features,
+            (2, 2),
+            padding="VALID",
+            use_bias=False,
+            kernel_init=kinit,
+            dtype=self.dtype,
+        )(x)
+        y = y.reshape(y.shape[:3] + (4, self.features))
+        y = depth_to_space(y, n)
+        if not hidden:  # one bias per output channel, shared by the 4 phases
+            y = y + self.param("bias", nn.initializers.zeros, (self.features,))
+        return y
+
+
+class ImageDecoder(nn.Module):
+    """[..., F] -> [..., 64, 64, 3] (mean, no sigmoid): linear -> 4x4x8d -> 4 upsamplings."""
+
+    depth: int
+    size: int = 64
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, feat: Array) -> Array:
+        lead = feat.shape[:-1]
+        stages = int(math.log2(self.size)) - 2  # 4 -> 64: 4 upsamplings
+        top = self.depth * 2 ** (stages - 1)
+        x = Linear(4 * 4 * top, 1.0, self.dtype)(feat.reshape(-1, feat.shape[-1]))
+        x = x.reshape(-1, 4, 4, top)
+        for i in reversed(range(stages - 1)):
+            x = Upsample(self.depth * 2**i, None, self.dtype)(x)
+            x = jax.nn.silu(layer_norm(x))
+        x = Upsample(3, 1.0, self.dtype)(x).astype(jnp.float32)
+        return x.reshape(lead + x.shape[1:]) + 0.5

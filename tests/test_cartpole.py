@@ -1,0 +1,303 @@
+"""CartPole: MJX vs analytic dynamics, CARL parity, contexts, batching, episodes."""
+
+import collections
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from envs import cartpole as cp
+from envs.episode import make_env
+
+B, T = 6, 20  # one rollout shape for every rollout test: one compile per dynamics
+CTX = cp.CONTEXTS
+POOL3 = jnp.array([[9.8, 0.5], [4.9, 0.35], [14.7, 0.75]], jnp.float32)
+
+
+@functools.cache
+def _physics(dynamics):
+    return cp.make_physics(dynamics)
+
+
+@functools.cache
+def _rollout(dynamics):
+    """jit(vmap) (phys0[B], actions[B, T, 2], contexts[B, 2]) -> (obs, reward, term)."""
+    physics = _physics(dynamics)
+
+    def one(phys, actions, context):
+        def body(p, a):
+            p, r, term = physics.step(p, a, context)
+            return p, (physics.observe(p), r, term)
+
+        return jax.lax.scan(body, phys, actions)[1]
+
+    return jax.jit(jax.vmap(one))
+
+
+def _start(dynamics, states):
+    """Physics states [B] set by hand from (x, x_dot, theta, theta_dot) rows [B, 4]."""
+    s = jnp.asarray(states, jnp.float32)
+    if dynamics == "carl":
+        return s
+    d0 = mjx.make_data(cp.make_mj_model(), impl="jax")
+    d = jax.tree.map(lambda x: jnp.broadcast_to(x, (s.shape[0],) + x.shape), d0)
+    # mjx.step recomputes forward from qpos/qvel, so nothing else needs setting.
+    return d.replace(qpos=s[:, [0, 2]], qvel=s[:, [1, 3]])
+
+
+def _gym_step(state, action, gravity, length):
+    """numpy float64 copy of gymnasium 0.29.1 CartPoleEnv.step with CARL's frozen masses."""
+    masspole, total_mass, polemass_length, tau = 0.1, 1.1, 0.05, 0.02
+    x, x_dot, theta, theta_dot = state
+    force = 10.0 if action == 1 else -10.0
+    costheta, sintheta = np.cos(theta), np.sin(theta)
+    temp = (force + polemass_length * theta_dot**2 * sintheta) / total_mass
+    thetaacc = (gravity * sintheta - costheta * temp) / (
+        length * (4.0 / 3.0 - masspole * costheta**2 / total_mass)
+    )
+    xacc = temp - polemass_length * thetaacc * costheta / total_mass
+    x = x + tau * x_dot
+    x_dot = x_dot + tau * xacc
+    theta = theta + tau * theta_dot
+    theta_dot = theta_dot + tau * thetaacc
+    terminated = bool(x < -2.4 or x > 2.4 or theta < -12 * 2 * np.pi / 360 or theta > 12 * 2 * np.pi / 360)
+    return np.array([x, x_dot, theta, theta_dot]), terminated
+
+
+def _one_hot(a):
+    return jax.nn.one_hot(jnp.asarray(a), 2, dtype=jnp.float32)
+
+
+# --- contexts -----------------------------------------------------------------
+
+
+def test_context_space_lists_grid_and_regions():
+    assert CTX.names == ("gravity", "length") and CTX.defaults == (9.8, 0.5)
+    assert len(CTX.experts) == 21 and len(set(CTX.experts)) == 20
+    assert CTX.experts[0] == (0.98, 0.5) and CTX.experts[9] == (9.8, 0.1)
+    assert CTX.experts[-4:] == ((2.45, 0.2), (17.64, 0.2), (17.64, 0.9), (2.45, 0.9))
+    grid, changed = CTX.grid()
+    assert grid.shape == (84, 2) and len(changed) == 84
+    assert len({tuple(np.round(g, 4)) for g in grid}) == 84
+    expected = {
+        "single_0": {"I": 5, "E": 10},
+        "single_1": {"I": 4, "E": 10},
+        "dual": {"I": 10, "E": 36, "I+E": 38},
+    }
+    for setting, want in expected.items():
+        got = collections.Counter(r for r in CTX.regions(setting) if r is not None)
+        assert dict(got) == want, setting
+
+
+@pytest.mark.parametrize(
+    "bad", [(0.0, 0.5), (-1.0, 0.5), (9.8, 0.0), (9.8, -0.2), (np.nan, 0.5), (9.8, np.inf)]
+)
+def test_non_physical_contexts_raise(bad):
+    with pytest.raises(ValueError):
+        CTX.validate(bad)
+
+
+def test_valid_contexts_pass():
+    np.testing.assert_array_equal(CTX.validate(CTX.grid()[0]), CTX.grid()[0])
+
+
+def test_apply_context_patches_exactly_the_context_leaves():
+    model = mjx.put_model(cp.make_mj_model(), impl="jax")
+    g, length = 3.185, 0.85
+    patched = cp.apply_context(model, jnp.array([g, length], jnp.float32))
+    np.testing.assert_array_equal(patched.opt.gravity, np.float32([0.0, 0.0, -g]))
+    np.testing.assert_allclose(patched.body_ipos[2], [0.0, 0.0, length], rtol=1e-7)
+    i = 0.1 * (2 * length) ** 2 / 12
+    np.testing.assert_allclose(patched.body_inertia[2], [i, i, 1e-6], rtol=1e-6)
+    np.testing.assert_allclose(patched.geom_size[1, :2], [0.02, length], rtol=1e-7)
+    np.testing.assert_allclose(patched.geom_pos[1], [0.0, 0.0, length], rtol=1e-7)
+    # The cart and everything else is untouched; the pole mass stays 0.1.
+    np.testing.assert_array_equal(patched.body_inertia[:2], model.body_inertia[:2])
+    np.testing.assert_array_equal(patched.body_mass, model.body_mass)
+    assert float(model.body_mass[2]) == pytest.approx(0.1)
+    np.testing.assert_array_equal(patched.geom_size[0], model.geom_size[0])
+
+
+# --- dynamics -----------------------------------------------------------------
+
+
+def test_mjx_qacc_equals_consistent_analytic_cartpole():
+    rng = np.random.default_rng(0)
+    n = 10
+    states = rng.uniform(-1.0, 1.0, (n, 4)) * [1.0, 2.0, 0.6, 3.0]
+    gravity = rng.uniform(0.5, 20.0, n)
+    length = rng.uniform(0.1, 1.0, n)
+    ctrl = rng.choice([-1.0, 1.0], n)
+    model = mjx.put_model(cp.make_mj_model(), impl="jax")
+    d0 = mjx.make_data(model, impl="jax")
+
+    @jax.jit
+    @jax.vmap
+    def qacc(s, c, u):
+        d = d0.replace(qpos=s[jnp.array([0, 2])], qvel=s[jnp.array([1, 3])], ctrl=u[None])
+        return mjx.forward(cp.apply_context(model, c), d).qacc
+
+    got = np.asarray(
+        qacc(
+            jnp.float32(states),
+            jnp.float32(np.stack([gravity, length], 1)),
+            jnp.float32(ctrl),
+        )
+    )
+    # benchmark.md 2.1 with a rigid rod: m_p*l = 0.1 * L, M = 1.1.
+    th, th_dot = states[:, 2], states[:, 3]
+    pml, big_m, force = 0.1 * length, 1.1, 10.0 * ctrl
+    temp = (force + pml * th_dot**2 * np.sin(th)) / big_m
+    th_acc = (gravity * np.sin(th) - np.cos(th) * temp) / (
+        length * (4 / 3 - 0.1 * np.cos(th) ** 2 / big_m)
+    )
+    x_acc = temp - pml * th_acc * np.cos(th) / big_m
+    want = np.stack([x_acc, th_acc], 1)
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-4 * np.abs(want).max())
+
+
+def test_carl_step_reproduces_gym_with_frozen_masses():
+    rng = np.random.default_rng(1)
+    contexts = np.array([[9.8, 0.5], [9.8, 0.1], [9.8, 1.0], [2.45, 0.2], [19.6, 0.9], [4.9, 0.35]])
+    starts = rng.uniform(-0.1, 0.1, (B, 4))
+    actions = rng.integers(0, 2, (B, T))
+    obs, reward, term = _rollout("carl")(
+        _start("carl", starts), _one_hot(actions), jnp.float32(contexts)
+    )
+    obs, term = np.asarray(obs, np.float64), np.asarray(term)
+    np.testing.assert_array_equal(reward, 1.0)
+    for b in range(B):
+        prev = np.float32(starts[b]).astype(np.float64)
+        for t in range(T):
+            want, want_term = _gym_step(prev, actions[b, t], *contexts[b])
+            # One step from the same float32 state: equal up to float32 rounding.
+            np.testing.assert_allclose(obs[b, t], want, rtol=2e-6, atol=1e-6)
+            assert bool(term[b, t]) == want_term
+            prev = obs[b, t]
+
+
+@pytest.mark.parametrize("dynamics", ["mjx", "carl"])
+def test_gravity_speeds_and_length_slows_the_fall(dynamics):
+    contexts = jnp.float32([[4.9, 0.5], [9.8, 0.5], [19.6, 0.5], [9.8, 0.3], [9.8, 0.6], [9.8, 1.0]])
+    starts = np.tile([0.0, 0.0, 0.03, 0.0], (B, 1))
+    actions = _one_hot(np.tile(np.arange(T) % 2, (B, 1)))  # alternate -F / +F
+    obs, _, _ = _rollout(dynamics)(_start(dynamics, starts), actions, contexts)
+    theta = np.asarray(obs[:, 12, 2])  # 0.24 s in: before any |theta| > 12 deg
+    assert np.all(theta > 0.03), theta  # a +theta pole falls toward +theta
+    assert theta[0] < theta[1] < theta[2], theta
+    assert theta[3] > theta[4] > theta[5], theta
+
+
+# --- batching through make_env ------------------------------------------------
+
+
+@functools.cache
+def _env_run(dynamics, batched):
+    env = make_env(_physics(dynamics))
+
+    def run(key, pool, actions):
+        def body(s, a):
+            s = env.step(s, a)
+            return s, (s.obs, s.is_first, s.reward)
+
+        return jax.lax.scan(body, env.reset(key, pool), actions)[1]
+
+    if batched:
+        run = jax.vmap(run, in_axes=(None, 0, None))  # same key and actions for all
+    return jax.jit(run)
+
+
+def test_batch_over_84_grid_contexts_matches_single_envs():
+    grid = jnp.asarray(CTX.grid()[0])
+    pools = grid[:, None, :]  # [84, 1, 2]: each env fixed to one grid context
+    actions = _one_hot(jax.random.randint(jax.random.PRNGKey(3), (200,), 0, 2))
+    key = jax.random.PRNGKey(7)
+    obs, is_first, reward = _env_run("mjx", True)(key, pools, actions)
+    assert obs.shape == (84, 200, 4) and np.all(np.isfinite(obs))
+    assert np.any(is_first[:, 1:]) and np.all(reward[is_first] == 0.0)
+    single = _env_run("mjx", False)
+    for i in (0, 17, 30, 83):
+        o, f, r = single(key, pools[i], actions)
+        np.testing.assert_allclose(o, obs[i], rtol=1e-6, atol=1e-6)
+        np.testing.assert_array_equal(f, is_first[i])
+    o2, _, _ = single(key, pools[17], actions)
+    np.testing.assert_array_equal(o2, o)  # same key and context: same trajectory
+    # Same key and actions everywhere, so rows differ only through their context.
+    first_steps = np.asarray(obs[:, :5]).reshape(84, -1)
+    dist = np.abs(first_steps[:, None] - first_steps[None]).max(-1)
+    assert np.all(dist[~np.eye(84, dtype=bool)] > 1e-6)
+
+
+# --- episode semantics --------------------------------------------------------
+
+
+@functools.cache
+def _carl_env(time_limit_terminal):
+    env = make_env(_physics("carl"), time_limit_terminal=time_limit_terminal)
+    return env, jax.jit(env.reset), jax.jit(env.step)
+
+
+def _set(state, s):
+    return state.replace(physics=jnp.float32(s))
+
+
+def test_termination_row_then_reset_row():
+    _, reset, step = _carl_env(True)
+    push = _one_hot(1)
+    for s in ([2.39, 1.0, 0.0, 0.0], [0.0, 0.0, 0.2, 1.0], [0.0, 0.0, -0.2, -1.0]):
+        state = _set(reset(jax.random.PRNGKey(0), POOL3), s)
+        state = step(state, push)
+        assert bool(state.is_last) and bool(state.is_terminal)
+        assert float(state.reward) == 1.0 and int(state.t) == 1
+        state = step(state, push)
+        assert bool(state.is_first) and not bool(state.is_last)
+        assert float(state.reward) == 0.0 and int(state.t) == 0
+        assert float(state.ep_return) == 0.0 and np.all(np.abs(state.obs) <= 0.1)
+    # A safe state does not end the episode.
+    state = step(_set(reset(jax.random.PRNGKey(0), POOL3), [0.0] * 4), push)
+    assert not bool(state.is_last) and not bool(state.is_terminal)
+
+
+@pytest.mark.parametrize("time_limit_terminal", [True, False])
+def test_time_limit_at_500(time_limit_terminal):
+    _, reset, step = _carl_env(time_limit_terminal)
+    state = _set(reset(jax.random.PRNGKey(1), POOL3), [0.0] * 4)
+    state = step(state.replace(t=jnp.int32(498)), _one_hot(0))
+    assert not bool(state.is_last) and int(state.t) == 499
+    state = step(state, _one_hot(1))
+    assert int(state.t) == 500 and bool(state.is_last) and float(state.reward) == 1.0
+    assert bool(state.is_terminal) == time_limit_terminal
+    state = step(state, _one_hot(1))
+    assert bool(state.is_first) and int(state.t) == 0 and float(state.reward) == 0.0
+
+
+def test_episodes_walk_the_context_pool_before_repeating():
+    _, reset, step = _carl_env(True)
+    for seed in range(3):
+        state = reset(jax.random.PRNGKey(seed), POOL3)
+        seen = [tuple(np.asarray(state.context))]
+        for _ in range(8):  # end each episode at once: terminate, then reset row
+            state = step(_set(state, [2.39, 1.0, 0.0, 0.0]), _one_hot(1))
+            state = step(state, _one_hot(1))
+            assert bool(state.is_first)
+            seen.append(tuple(np.asarray(state.context)))
+        pool = {tuple(np.asarray(c)) for c in POOL3}
+        for start in (0, 3, 6):
+            assert set(seen[start : start + 3]) == pool, seen
+
+
+# --- rendering (envs/render.py is written separately) ------------------------
+
+
+@pytest.mark.parametrize("dynamics", ["mjx", "carl"])
+def test_render_frame(dynamics):
+    render = pytest.importorskip("envs.render")
+    if not hasattr(render, "cartpole_frame"):
+        pytest.skip("envs.render.cartpole_frame not written yet")
+    physics = _physics(dynamics)
+    state = physics.reset(jax.random.PRNGKey(0), jnp.float32([9.8, 0.5]))
+    frame = physics.render(state, jnp.float32([9.8, 0.5]))
+    assert frame.shape == (64, 64, 3) and frame.dtype == jnp.uint8
