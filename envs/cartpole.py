@@ -135,7 +135,9 @@ def _initial(key: Array) -> Array:
     return jax.random.uniform(key, (4,), jnp.float32, -0.1, 0.1)
 
 
-def carl_accelerations(state: Array, force: Array, context: Array) -> tuple[Array, Array]:
+def carl_accelerations(
+    state: Array, force: Array, context: Array
+) -> tuple[Array, Array]:
     """gym/CARL accelerations (x_ddot, theta_ddot) with polemass_length frozen at 0.05."""
     _, _, theta, theta_dot = state
     g, length = context[0], context[1]

@@ -188,38 +188,52 @@ def walker_frame(
 # --- host-side analysis -----------------------------------------------------------------
 _W = np.asarray(WHITE, np.float32)
 _D = _W - np.asarray(POLE_RGB, np.float32)  # white -> tan direction
-POLE_AREA_PER_PX = 2.0 * _POLE_HW * SX  # pole area (px^2) per output px of length
-# Pole length hidden by the axle and the mixed pivot pixels, calibrated on clean
-# cartpole_frame renders at theta = 0 (L = 0.05..2) so pole_extent_px(frame) ~ 40 L.
-AXLE_HIDDEN_PX = 1.3
+POLE_AREA_PER_PX = 2.0 * _POLE_HW * SX  # pole area (px^2) per px of upright length
+POLE_ROW_MAX = int(TRACK_V - _CART_HH)  # rows >= 46 hold the cart: never measured
+# Upright pole length below row POLE_ROW_MAX (0.8 px below the pivot + 1.3 px above
+# it), so pole_extent_px(frame) ~ 40 L; checked on clean cartpole_frame renders.
+AXLE_HIDDEN_PX = TRACK_V - _AXLE_OFFSET + _POLE_HW * SY - POLE_ROW_MAX
 
 
 def pole_alpha(frame: np.ndarray) -> np.ndarray:
     """Per-pixel pole coverage [64, 64] in 0..1 of a CartPole frame [64, 64, 3] (host)."""
-    f = np.asarray(frame, np.float32)
-    w = _W - f
+    w = _W - np.asarray(frame, np.float32)
     a = (w @ _D) / (_D @ _D)  # position on the white -> tan line
     resid = np.linalg.norm(w - a[..., None] * _D, axis=-1)
-    # Off-line colours (black cart, track, blue-grey axle, their mixes) are not pole.
-    a = np.where(resid < 0.25 * np.linalg.norm(_D), a, 0.0)
-    return np.clip(a, 0.0, 1.0)
+    # Keep colours whose offset from white points at tan: greys (23 deg away), black,
+    # the blue-grey axle and their mixes are rejected; the slack absorbs mild noise.
+    on_line = resid < 0.2 * np.linalg.norm(w, axis=-1) + 10.0
+    return np.where(on_line, np.clip(a, 0.0, 1.0), 0.0)
 
 
 def pole_extent_px(frame: np.ndarray) -> float:
     """Pole length of a CartPole frame [64, 64, 3] in upright-pole px (~40 L), host-side.
 
-    Theta-invariant: the largest connected blob of pole-coloured pixels (plus a 1-px rim
-    for its anti-aliased edges) has mass = length * POLE_AREA_PER_PX whatever the
-    angle, since the squash scales all areas alike; the axle hides AXLE_HIDDEN_PX.
-    Mass also survives the blur of decoded frames, and the blob step drops stray noise.
+    Rows of the largest pole-coloured blob count min(1, coverage / pole width) each, so
+    interior rows are immune to noise and anti-aliasing and only the tip is fractional;
+    a line fit of the blob undoes the tilt (meant for |theta| < ~1 rad). Rows from the
+    cart top down are skipped and AXLE_HIDDEN_PX added back. Saturates when the pole
+    leaves the frame (~47 px).
     """
     a = pole_alpha(frame)
-    a = np.where(a >= 0.08, a, 0.0)  # noise floor
-    strong = a >= 0.3
-    labels, n = scipy.ndimage.label(strong, structure=np.ones((3, 3)))
+    a[POLE_ROW_MAX:] = 0.0
+    a = np.where(a >= 0.05, a, 0.0)  # drop faint colour noise
+    # Blobs of clear pole pixels grown by 1 px: bridges noise gaps, takes in the AA rim.
+    grown = scipy.ndimage.binary_dilation(a >= 0.3, np.ones((3, 3)))
+    labels, n = scipy.ndimage.label(grown)
     if n == 0:
         return 0.0
     mass = scipy.ndimage.sum(a, labels, index=np.arange(1, n + 1))
-    blob = labels == (1 + int(np.argmax(mass)))
-    region = scipy.ndimage.binary_dilation(blob, structure=np.ones((3, 3)))
-    return float(np.sum(a[region]) / POLE_AREA_PER_PX + AXLE_HIDDEN_PX)
+    a = np.where(labels == 1 + int(np.argmax(mass)), a, 0.0)
+    rows = a.sum(1)
+    xc = SQUASH * (np.arange(SIZE) + 0.5)  # columns in vertical-px units
+    full = rows >= 0.5 * POLE_AREA_PER_PX
+    slope = 0.0
+    if full.sum() >= 3:
+        r = np.nonzero(full)[0] + 0.5
+        cx = (a[full] * xc).sum(1) / rows[full]
+        slope = float(np.clip(np.polyfit(r, cx, 1)[0], -2.0, 2.0))
+    cos = 1.0 / np.sqrt(1.0 + slope**2)
+    # 0.85: a noisy or blurred interior row still counts as one full row.
+    ext = np.minimum(1.0, rows * cos / (0.85 * POLE_AREA_PER_PX)).sum() / cos
+    return float(ext + AXLE_HIDDEN_PX)

@@ -130,10 +130,6 @@ class Config:
         # Enough rows that the replay holds >= prefill windows of length T.
         return self.train.length - 1 + math.ceil(self.train.prefill / self.env.num_envs)
 
-    @property
-    def agents(self) -> list[tuple[str, int]]:
-        """(setting, seed label) of every agent in the batch, setting-major."""
-        return [(s, seed) for s in self.setting for seed in self.seeds]
 
 
 PRESETS: dict[str, dict[str, object]] = {
@@ -309,7 +305,7 @@ def parse(argv: list[str], base: Config | None = None) -> Config:
     return validate(cfg)
 
 
-SETTING_NAMES = ("default", "single_0", "single_1", "dual", "specific")
+SETTING_NAMES = ("default", "single_0", "single_1", "dual", "specific", "experts")
 
 
 def validate(cfg: Config) -> Config:

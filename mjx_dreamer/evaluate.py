@@ -25,7 +25,7 @@ def make_evaluate(
     deterministic: bool = False,
     random_policy: bool = False,
 ):
-    """Build jitted evaluate(states[G], contexts[K, C], keys[G, 2]) -> EvalOut."""
+    """Build jitted evaluate(states[G], contexts[G, K, C], keys[G, 2]) -> EvalOut."""
     steps = env.episode_length + 1  # the reset row, then up to episode_length steps
     normalize = env.contexts.normalize
 
@@ -68,4 +68,4 @@ def make_evaluate(
         shape = (num_contexts, episodes)
         return EvalOut(ret.reshape(shape), length.reshape(shape))
 
-    return jax.jit(jax.vmap(one_agent, in_axes=(0, None, 0)))
+    return jax.jit(jax.vmap(one_agent))

@@ -41,17 +41,39 @@ def agent_key(seed_label: int) -> Array:
     return jax.random.PRNGKey(seed_label)
 
 
-def training_pools(cfg: Config, env: Env) -> np.ndarray:
-    """Training contexts [G, P, C] of every agent (setting, seed) in cfg.agents."""
+class AgentSpec(NamedTuple):
+    """Who one agent of a batch is: its training setting, seed label and context."""
+
+    setting: str  # default | single_0 | single_1 | dual | specific
+    seed: int
+    context: tuple[float, ...] | None  # the single context of setting=specific
+
+
+def agent_specs(cfg: Config, space) -> list[AgentSpec]:
+    """Every agent of the batch, setting-major; `experts` expands to the expert set."""
+    specs = []
+    for setting in cfg.setting:
+        for seed in cfg.seeds:
+            if setting == "experts":  # benchmark.md 9.2: 20 unique expert contexts
+                unique = list(dict.fromkeys(tuple(float(v) for v in c) for c in space.experts))
+                specs += [AgentSpec("specific", seed, c) for c in unique]
+            elif setting == "specific":
+                specs.append(AgentSpec(setting, seed, tuple(cfg.env.context)))
+            else:
+                specs.append(AgentSpec(setting, seed, None))
+    return specs
+
+
+def training_pools(cfg: Config, env: Env) -> tuple[np.ndarray, np.ndarray]:
+    """Keys [G, 2] and training contexts [G, P, C] of every agent of agent_specs."""
     space = env.contexts
-    pools = []
-    for setting, seed in cfg.agents:
-        k_ctx = jax.random.fold_in(agent_key(seed), 1)
-        pool = space.sample_train(
-            k_ctx, setting, cfg.env.num_contexts, cfg.env.context or None
-        )
+    keys, pools = [], []
+    for spec in agent_specs(cfg, space):
+        k_ctx = jax.random.fold_in(agent_key(spec.seed), 1)
+        pool = space.sample_train(k_ctx, spec.setting, cfg.env.num_contexts, spec.context)
         pools.append(np.asarray(space.validate(pool)))
-    return np.stack(pools)
+        keys.append(np.asarray(agent_key(spec.seed)))
+    return np.stack(keys), np.stack(pools)
 
 
 def _episode_stats(state: EnvState) -> dict[str, Array]:

@@ -15,7 +15,6 @@ import envs
 from mjx_dreamer import config as C
 from mjx_dreamer import io
 from mjx_dreamer.train_loop import (
-    agent_key,
     iters_per_chunk,
     make_program,
     num_chunks,
@@ -44,6 +43,8 @@ def resolve(argv: list[str]) -> C.Config:
     resume = next((a.split("=", 1)[1] for a in argv if a.startswith("resume=")), "")
     if not resume:
         cfg = C.parse(argv)
+        if cfg.env.context:  # reject a non-physical context before anything runs
+            envs.context_space(cfg.env.name).validate(cfg.env.context)
         return dataclasses.replace(cfg, run_dir=cfg.run_dir or default_run_dir(cfg))
     path = os.path.join(resume, "config.json")
     if not os.path.isfile(path):
@@ -133,8 +134,7 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
         cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal
     )
     program = make_program(cfg, env)
-    pools = training_pools(cfg, env)
-    keys = np.stack([np.asarray(agent_key(seed)) for _, seed in cfg.agents])
+    keys, pools = training_pools(cfg, env)
     log = io.JsonlWriter(os.path.join(run_dir, "metrics.jsonl"))
     n, per_chunk = cfg.env.num_envs, iters_per_chunk(cfg) * cfg.env.num_envs
     total_chunks = num_chunks(cfg)
@@ -170,7 +170,7 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
             dt = time.time() - t0
             chunk, env_steps = chunk + 1, env_steps + per_chunk
             _check_finite(lists, chunk, env_steps, last_good)
-            fps = per_chunk * len(cfg.agents) / dt
+            fps = per_chunk * keys.shape[0] / dt
             log.write(
                 {
                     "chunk": chunk,

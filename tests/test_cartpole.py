@@ -63,7 +63,12 @@ def _gym_step(state, action, gravity, length):
     x_dot = x_dot + tau * xacc
     theta = theta + tau * theta_dot
     theta_dot = theta_dot + tau * thetaacc
-    terminated = bool(x < -2.4 or x > 2.4 or theta < -12 * 2 * np.pi / 360 or theta > 12 * 2 * np.pi / 360)
+    terminated = bool(
+        x < -2.4
+        or x > 2.4
+        or theta < -12 * 2 * np.pi / 360
+        or theta > 12 * 2 * np.pi / 360
+    )
     return np.array([x, x_dot, theta, theta_dot]), terminated
 
 
@@ -93,7 +98,8 @@ def test_context_space_lists_grid_and_regions():
 
 
 @pytest.mark.parametrize(
-    "bad", [(0.0, 0.5), (-1.0, 0.5), (9.8, 0.0), (9.8, -0.2), (np.nan, 0.5), (9.8, np.inf)]
+    "bad",
+    [(0.0, 0.5), (-1.0, 0.5), (9.8, 0.0), (9.8, -0.2), (np.nan, 0.5), (9.8, np.inf)],
 )
 def test_non_physical_contexts_raise(bad):
     with pytest.raises(ValueError):
@@ -137,7 +143,9 @@ def test_mjx_qacc_equals_consistent_analytic_cartpole():
     @jax.jit
     @jax.vmap
     def qacc(s, c, u):
-        d = d0.replace(qpos=s[jnp.array([0, 2])], qvel=s[jnp.array([1, 3])], ctrl=u[None])
+        d = d0.replace(
+            qpos=s[jnp.array([0, 2])], qvel=s[jnp.array([1, 3])], ctrl=u[None]
+        )
         return mjx.forward(cp.apply_context(model, c), d).qacc
 
     got = np.asarray(
@@ -161,7 +169,9 @@ def test_mjx_qacc_equals_consistent_analytic_cartpole():
 
 def test_carl_step_reproduces_gym_with_frozen_masses():
     rng = np.random.default_rng(1)
-    contexts = np.array([[9.8, 0.5], [9.8, 0.1], [9.8, 1.0], [2.45, 0.2], [19.6, 0.9], [4.9, 0.35]])
+    contexts = np.array(
+        [[9.8, 0.5], [9.8, 0.1], [9.8, 1.0], [2.45, 0.2], [19.6, 0.9], [4.9, 0.35]]
+    )
     starts = rng.uniform(-0.1, 0.1, (B, 4))
     actions = rng.integers(0, 2, (B, T))
     obs, reward, term = _rollout("carl")(
@@ -181,7 +191,9 @@ def test_carl_step_reproduces_gym_with_frozen_masses():
 
 @pytest.mark.parametrize("dynamics", ["mjx", "carl"])
 def test_gravity_speeds_and_length_slows_the_fall(dynamics):
-    contexts = jnp.float32([[4.9, 0.5], [9.8, 0.5], [19.6, 0.5], [9.8, 0.3], [9.8, 0.6], [9.8, 1.0]])
+    contexts = jnp.float32(
+        [[4.9, 0.5], [9.8, 0.5], [19.6, 0.5], [9.8, 0.3], [9.8, 0.6], [9.8, 1.0]]
+    )
     starts = np.tile([0.0, 0.0, 0.03, 0.0], (B, 1))
     actions = _one_hot(np.tile(np.arange(T) % 2, (B, 1)))  # alternate -F / +F
     obs, _, _ = _rollout(dynamics)(_start(dynamics, starts), actions, contexts)
@@ -219,12 +231,13 @@ def test_batch_over_84_grid_contexts_matches_single_envs():
     assert obs.shape == (84, 200, 4) and np.all(np.isfinite(obs))
     assert np.any(is_first[:, 1:]) and np.all(reward[is_first] == 0.0)
     single = _env_run("mjx", False)
+    rows = {}
     for i in (0, 17, 30, 83):
-        o, f, r = single(key, pools[i], actions)
-        np.testing.assert_allclose(o, obs[i], rtol=1e-6, atol=1e-6)
+        rows[i], f, _ = single(key, pools[i], actions)
+        np.testing.assert_allclose(rows[i], obs[i], rtol=1e-6, atol=1e-6)
         np.testing.assert_array_equal(f, is_first[i])
-    o2, _, _ = single(key, pools[17], actions)
-    np.testing.assert_array_equal(o2, o)  # same key and context: same trajectory
+    again, _, _ = single(key, pools[17], actions)
+    np.testing.assert_array_equal(again, rows[17])  # same key and context: same run
     # Same key and actions everywhere, so rows differ only through their context.
     first_steps = np.asarray(obs[:, :5]).reshape(84, -1)
     dist = np.abs(first_steps[:, None] - first_steps[None]).max(-1)
@@ -292,12 +305,21 @@ def test_episodes_walk_the_context_pool_before_repeating():
 # --- rendering (envs/render.py is written separately) ------------------------
 
 
-@pytest.mark.parametrize("dynamics", ["mjx", "carl"])
-def test_render_frame(dynamics):
+def test_render_reads_x_theta_and_length():
     render = pytest.importorskip("envs.render")
     if not hasattr(render, "cartpole_frame"):
         pytest.skip("envs.render.cartpole_frame not written yet")
-    physics = _physics(dynamics)
-    state = physics.reset(jax.random.PRNGKey(0), jnp.float32([9.8, 0.5]))
-    frame = physics.render(state, jnp.float32([9.8, 0.5]))
-    assert frame.shape == (64, 64, 3) and frame.dtype == jnp.uint8
+    s = [0.5, 0.0, 0.1, 0.0]
+    ctx = jnp.float32([9.8, 0.5])
+    carl = _physics("carl").render(jnp.float32(s), ctx)
+    mjx_frame = _physics("mjx").render(
+        jax.tree.map(lambda x: x[0], _start("mjx", [s])), ctx
+    )
+    assert carl.shape == (64, 64, 3) and carl.dtype == jnp.uint8
+    np.testing.assert_array_equal(mjx_frame, carl)  # same (x, theta, L) -> same frame
+    longer = _physics("carl").render(jnp.float32(s), jnp.float32([9.8, 1.0]))
+    moved = _physics("carl").render(jnp.float32([-0.5, 0.0, 0.1, 0.0]), ctx)
+    assert np.any(longer != carl) and np.any(moved != carl)
+    assert np.all(
+        _physics("carl").render(jnp.float32(s), jnp.float32([1.0, 0.5])) == carl
+    )

@@ -41,7 +41,6 @@ def test_coercion_and_aliases():
     assert cfg.seeds == (0, 42, 1337) and cfg.train.steps == 10_000
     assert cfg.env.obs == "pixels" and cfg.env.time_limit_terminal is False
     assert cfg.setting == ("single_0", "dual")
-    assert len(cfg.agents) == 6
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,107 @@
+"""Host side of evaluation: load a run's checkpoint, evaluate the grid, write eval.jsonl."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import jax
+import numpy as np
+
+import envs
+from mjx_dreamer import config as C
+from mjx_dreamer import io
+from mjx_dreamer.evaluate import make_evaluate
+from mjx_dreamer.train_loop import agent_specs, make_program, training_pools
+
+EVAL_FILE = "eval.jsonl"
+
+
+def load_run(run_dir: str):
+    """(cfg, env, program, runner, meta) of a run directory's last checkpoint."""
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.isfile(path):
+        raise io.CheckpointError(f"{run_dir} is not a run directory (no config.json)")
+    try:
+        with open(path) as f:
+            cfg = C.from_dict(json.load(f))
+    except (json.JSONDecodeError, TypeError) as e:
+        raise io.CheckpointError(f"corrupt config.json in {run_dir}: {e}") from None
+    env = envs.make(cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal)
+    program = make_program(cfg, env)
+    keys, pools = training_pools(cfg, env)
+    template = jax.eval_shape(program.init, keys, pools)
+    runner, meta = io.load_checkpoint(run_dir, template)
+    return cfg, env, program, runner, meta
+
+
+def _rows(base: dict, contexts, returns, lengths, grid_index) -> list[dict]:
+    out = []
+    for k, ctx in enumerate(contexts):
+        r, n = np.asarray(returns[k], np.float64), np.asarray(lengths[k])
+        idx, changed = grid_index(ctx)
+        out.append({**base, "context": [float(c) for c in ctx], "context_index": idx,
+                    "changed": changed, "returns": r.round(4).tolist(),
+                    "lengths": n.tolist(), "mean": float(r.mean()), "std": float(r.std()),
+                    "min": float(r.min()), "max": float(r.max())})
+    return out
+
+
+def evaluate_run(run_dir: str, episodes: int = 50, deterministic: bool = False,
+                 random_baseline: bool = True, seed: int = 0) -> dict:
+    """Evaluate every agent of a run on the 84-context grid (experts: their own context)."""
+    cfg, env, program, runner, meta = load_run(run_dir)
+    space = env.contexts
+    grid, changed = space.grid()
+
+    def grid_index(ctx):
+        hit = np.where(np.all(np.isclose(grid, ctx, atol=1e-6), axis=1))[0]
+        return (int(hit[0]), list(changed[hit[0]])) if len(hit) else (-1, None)
+
+    specs = agent_specs(cfg, space)
+    experts_only = all(s.setting == "specific" for s in specs)
+    if experts_only:
+        contexts = np.asarray([[s.context] for s in specs], np.float32)  # [G, 1, C]
+    else:
+        contexts = np.broadcast_to(grid, (len(specs), *grid.shape))  # [G, 84, C]
+    key = jax.random.PRNGKey(seed)
+    keys = jax.random.split(key, len(specs))
+    evaluate = make_evaluate(env, program.agent, episodes, deterministic)
+    t0 = time.time()
+    out = jax.device_get(evaluate(runner.agent, contexts, keys))
+    seconds = time.time() - t0
+    policy = "deterministic" if deterministic else "sampled"
+    rows = []
+    for g, spec in enumerate(specs):
+        base = {"env": cfg.env.name, "obs": cfg.env.obs, "mode": cfg.mode,
+                "setting": spec.setting, "seed": spec.seed,
+                "checkpoint_step": int(meta["env_steps"]), "policy": policy}
+        rows += _rows(base, contexts[g], out.returns[g], out.lengths[g], grid_index)
+    if random_baseline:
+        rows += _random_rows(cfg, env, program, runner, specs, grid, episodes, seed, grid_index)
+    text = "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows)
+    # Atomic replace: a second evaluation replaces the file, a killed one leaves the old.
+    io.atomic_write(os.path.join(run_dir, EVAL_FILE), text.encode())
+    return {"run_dir": run_dir, "agents": len(specs), "contexts": contexts.shape[1],
+            "episodes": episodes, "seconds": seconds, "rows": len(rows)}
+
+
+def _random_rows(cfg, env, program, runner, specs, grid, episodes, seed, grid_index):
+    """Uniform-random policy on the grid and the expert contexts, one row set per seed."""
+    space = env.contexts
+    experts = np.asarray(list(dict.fromkeys(tuple(map(float, c)) for c in space.experts)))
+    contexts = np.concatenate([grid, experts]).astype(np.float32)
+    seeds = sorted({s.seed for s in specs}, key=[s.seed for s in specs].index)
+    # Every seed has at least one agent; its state only shapes the (unused) policy carry.
+    first = jax.tree.map(lambda x: x[: len(seeds)], runner.agent)
+    keys = np.stack([np.asarray(jax.random.fold_in(jax.random.PRNGKey(seed), s)) for s in seeds])
+    evaluate = make_evaluate(env, program.agent, episodes, random_policy=True)
+    ctx = np.broadcast_to(contexts, (len(seeds), *contexts.shape))
+    out = jax.device_get(evaluate(first, ctx, keys))
+    rows = []
+    for i, s in enumerate(seeds):
+        base = {"env": cfg.env.name, "obs": cfg.env.obs, "mode": "random", "setting": "random",
+                "seed": s, "checkpoint_step": 0, "policy": "random"}
+        rows += _rows(base, contexts, out.returns[i], out.lengths[i], grid_index)
+    return rows

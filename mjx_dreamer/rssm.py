@@ -1,0 +1,249 @@
+"""RSSM (LN-GRU + 32x32 categorical latents), its scan drivers and the context-mode helpers.
+
+All the difference between the four context modes (method.md 12.1) on the agent side is
+in the four helpers directly below; ``default`` behaves as ``hidden`` for the networks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from mjx_dreamer import dists
+from mjx_dreamer.nets import LN_EPS, DenseLN, Linear, hidden_init
+
+Array = jax.Array
+sg = jax.lax.stop_gradient
+
+
+class RSSMState(NamedTuple):
+    """Latent state; leading dims vary ([B], [T, B], [H+1, M], ...)."""
+
+    deter: Array  # [..., D] GRU state h
+    stoch: Array  # [..., S, K] one-hot z (straight-through in training)
+    logit: Array  # [..., S, K] unimixed logits of the distribution z came from
+
+
+# --- the four context-mode helpers ----------------------------------------------------
+
+
+def encoder_inputs(
+    obs: Array, image: Array, context: Array, mode: str, pixels: bool
+) -> tuple[Array | None, Array | None]:
+    """-> (vector input [..., V] or None, image [..., 64, 64, 3] or None) of the encoder."""
+    if pixels:  # concat: CNN(image) || MLP(symlog c)
+        return (context if mode == "concat" else None), image
+    if mode == "concat":  # one MLP on symlog([obs; c])
+        return jnp.concatenate([obs, context], -1), None
+    return obs, None
+
+
+def dynamics_inputs(stoch: Array, action: Array, context: Array, mode: str) -> Array:
+    """GRU input before img_in: [flat z; a] (+ c in crssm) -> [..., S*K + A (+ C)]."""
+    parts = [stoch.reshape(stoch.shape[:-2] + (-1,)), action]
+    if mode == "crssm":
+        parts.append(context)
+    return jnp.concatenate(parts, -1)
+
+
+def head_features(state: RSSMState, context: Array, mode: str) -> Array:
+    """Head/actor/critic input s = [deter; flat stoch] (+ c in crssm) -> [..., F]."""
+    stoch = state.stoch.reshape(state.stoch.shape[:-2] + (-1,))
+    parts = [state.deter, stoch]
+    if mode == "crssm":
+        parts.append(context)
+    return jnp.concatenate(parts, -1)
+
+
+def decoder_targets(
+    obs: Array, image: Array, context: Array, mode: str, pixels: bool
+) -> dict[str, Array]:
+    """Reconstruction targets by key: obs or image, plus the context in concat mode."""
+    targets = {"image": image} if pixels else {"obs": obs}
+    if mode == "concat":
+        targets["context"] = context
+    return targets
+
+
+# --- the RSSM module -----------------------------------------------------------------
+
+
+class RSSM(nn.Module):
+    """Recurrent state-space model (method.md 5.2); sampling keys are explicit args."""
+
+    deter: int
+    hidden: int
+    stoch: int
+    classes: int
+    unimix: float
+    mode: str
+    dtype: Any = jnp.float32
+
+    def setup(self):
+        d = self.dtype
+        self.img_in = DenseLN(self.hidden, d)
+        # One LN over all 3D gate outputs, no bias (DreamerV3's LN-GRU, not flax's GRU).
+        self.gru = nn.Dense(
+            3 * self.deter, use_bias=False, kernel_init=hidden_init(), dtype=d
+        )
+        self.gru_norm = nn.LayerNorm(epsilon=LN_EPS, dtype=jnp.float32)
+        self.img_out = DenseLN(self.hidden, d)
+        self.img_stats = Linear(self.stoch * self.classes, 1.0, d)
+        self.obs_out = DenseLN(self.hidden, d)
+        self.obs_stats = Linear(self.stoch * self.classes, 1.0, d)
+        self.w0 = self.param("initial", nn.initializers.zeros, (self.deter,))
+
+    def _logits(self, x: Array) -> Array:
+        x = x.reshape(x.shape[:-1] + (self.stoch, self.classes))
+        return dists.unimix(x, self.unimix)
+
+    def _prior_logits(self, deter: Array) -> Array:
+        return self._logits(self.img_stats(self.img_out(deter)))
+
+    def initial(self, batch_shape: tuple[int, ...]) -> RSSMState:
+        """Learned initial state: h0 = tanh(w0), z0 = mode of the prior at h0, zero logits."""
+        deter = jnp.broadcast_to(jnp.tanh(self.w0), batch_shape + (self.deter,))
+        stoch = dists.onehot_mode(self._prior_logits(deter))
+        logit = jnp.zeros(batch_shape + (self.stoch, self.classes), jnp.float32)
+        return RSSMState(deter, stoch, logit)
+
+    def gru_step(self, deter: Array, x: Array) -> Array:
+        """LN-GRU: the reset gate scales the candidate; update bias -1 keeps the old h."""
+        parts = self.gru(jnp.concatenate([deter, x.astype(deter.dtype)], -1))
+        parts = self.gru_norm(parts.astype(jnp.float32))
+        reset, cand, update = jnp.split(parts, 3, -1)
+        reset = jax.nn.sigmoid(reset)
+        cand = jnp.tanh(reset * cand)
+        update = jax.nn.sigmoid(update - 1.0)
+        return update * cand + (1.0 - update) * deter
+
+    def img_step(
+        self, prev: RSSMState, prev_action: Array, context: Array, key: Array
+    ) -> RSSMState:
+        """Prior step p(z_t | h_t), h_t = f(h_{t-1}, z_{t-1}, a_{t-1} (, c)) -> [B, ...]."""
+        # Soft clip: a no-op for one-hot actions, bounds unsquashed Normal samples.
+        action = prev_action * sg(1.0 / jnp.maximum(1.0, jnp.abs(prev_action)))
+        x = self.img_in(dynamics_inputs(prev.stoch, action, context, self.mode))
+        deter = self.gru_step(prev.deter, x)
+        logit = self._prior_logits(deter)
+        return RSSMState(deter, dists.onehot_st_sample(key, logit), logit)
+
+    def obs_step(
+        self,
+        prev: RSSMState,
+        prev_action: Array,
+        embed: Array,
+        is_first: Array,
+        context: Array,
+        key: Array,
+    ) -> tuple[RSSMState, RSSMState]:
+        """Posterior step q(z_t | h_t, e_t) with the is_first reset -> (post, prior)."""
+        k_prior, k_post = jax.random.split(key)
+        first = is_first.astype(jnp.float32)
+        keep = 1.0 - first
+        init = self.initial(first.shape)
+        prev = RSSMState(
+            prev.deter * keep[..., None] + init.deter * first[..., None],
+            prev.stoch * keep[..., None, None] + init.stoch * first[..., None, None],
+            prev.logit * keep[..., None, None] + init.logit * first[..., None, None],
+        )
+        prev_action = prev_action * keep[..., None]
+        prior = self.img_step(prev, prev_action, context, k_prior)
+        x = self.obs_out(jnp.concatenate([prior.deter, embed.astype(jnp.float32)], -1))
+        logit = self._logits(self.obs_stats(x))
+        post = RSSMState(prior.deter, dists.onehot_st_sample(k_post, logit), logit)
+        return post, prior
+
+    def __call__(self, prev, prev_action, embed, is_first, context, key):
+        return self.obs_step(prev, prev_action, embed, is_first, context, key)
+
+
+# --- scan drivers (time-major inside) ------------------------------------------------
+
+
+def initial_state(rssm: RSSM, params: Any, batch: int) -> RSSMState:
+    """Learned initial latent broadcast to [batch, ...]."""
+    return rssm.apply({"params": params}, (batch,), method=RSSM.initial)
+
+
+def observe(
+    rssm: RSSM,
+    params: Any,
+    embed: Array,
+    prev_action: Array,
+    is_first: Array,
+    context: Array,
+    key: Array,
+    start: RSSMState | None = None,
+) -> tuple[RSSMState, RSSMState]:
+    """Scan obs_step over [T, B, ...] inputs -> (post, prior), each [T, B, ...]."""
+    T, B = is_first.shape
+    if start is None:
+        start = initial_state(rssm, params, B)
+
+    def step(prev, xs):
+        e, a, first, c, k = xs
+        post, prior = rssm.apply(
+            {"params": params}, prev, a, e, first, c, k, method=RSSM.obs_step
+        )
+        return post, (post, prior)
+
+    keys = jax.random.split(key, T)
+    _, (post, prior) = jax.lax.scan(
+        step, start, (embed, prev_action, is_first, context, keys)
+    )
+    return post, prior
+
+
+def imagine(
+    rssm: RSSM,
+    params: Any,
+    start: RSSMState,
+    policy: Callable[[RSSMState, Array], Array],
+    context: Array,
+    horizon: int,
+    key: Array,
+) -> tuple[RSSMState, Array]:
+    """Roll the prior from start [M, ...] with a_k = policy(s_k, key) -> [H+1, M, ...]."""
+    k_first, k_scan = jax.random.split(key)
+    action0 = policy(start, k_first)
+
+    def step(carry, k):
+        state, action = carry
+        k_img, k_act = jax.random.split(k)
+        state = rssm.apply(
+            {"params": params}, state, action, context, k_img, method=RSSM.img_step
+        )
+        action = policy(state, k_act)
+        return (state, action), (state, action)
+
+    keys = jax.random.split(k_scan, horizon)
+    _, (states, actions) = jax.lax.scan(step, (start, action0), keys)
+    cat = lambda x0, xs: jnp.concatenate([x0[None], xs], 0)
+    return jax.tree.map(cat, start, states), cat(action0, actions)
+
+
+def imagine_actions(
+    rssm: RSSM,
+    params: Any,
+    start: RSSMState,
+    actions: Array,
+    context: Array,
+    key: Array,
+) -> RSSMState:
+    """Open-loop prior rollout with given actions [H, B, A] -> the H next states [H, B, ...]."""
+
+    def step(state, xs):
+        action, k = xs
+        state = rssm.apply(
+            {"params": params}, state, action, context, k, method=RSSM.img_step
+        )
+        return state, state
+
+    keys = jax.random.split(key, actions.shape[0])
+    _, states = jax.lax.scan(step, start, (actions, keys))
+    return states

@@ -1,0 +1,123 @@
+"""Training program: learning smoke, resume bit-exactness, batched == alone, NaN, CLI."""
+
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+from mjx_dreamer import config as C
+from mjx_dreamer import io, trainer
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# debug preset: prefill 15 + 64/4 = 31 iterations (124 steps); chunks of 10 iterations.
+BASE = ["env=cartpole", "model=debug", "mode=crssm", "setting=dual", "train.chunk_iters=10",
+        "train.checkpoint_every=1", "progress=false"]
+PREFILL, CHUNK = 124, 40
+
+
+def _train(tmp_path, name, extra, **kw):
+    cfg = trainer.resolve(BASE + [f"run_dir={tmp_path / name}"] + extra)
+    return trainer.train(cfg, **kw)
+
+
+def _leaves(run_dir):
+    with open(os.path.join(run_dir, io.CHECKPOINT), "rb") as f:
+        from flax import serialization
+
+        payload = serialization.msgpack_restore(f.read())
+    return payload["leaves"], json.loads(payload["meta"])
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("full")
+    return _train(tmp, "full", [f"steps={PREFILL + 3 * CHUNK}", "seeds=0,42"])
+
+
+def test_run_dir_contents_and_metrics(full_run):
+    files = set(os.listdir(full_run))
+    assert {"config.json", "metrics.jsonl", io.CHECKPOINT, "tb"} <= files
+    rows = io.read_jsonl(os.path.join(full_run, "metrics.jsonl"))
+    assert [r["phase"] for r in rows] == ["prefill", "train", "train", "train"]
+    assert rows[-1]["env_steps"] == PREFILL + 3 * CHUNK
+    for r in rows[1:]:
+        for k in ("wm/loss", "actor/loss", "critic/loss", "fps"):
+            assert np.isfinite(r[k]), k
+        assert len(r["per_agent"]["wm/loss"]) == 2
+    cfg = C.from_dict(json.load(open(os.path.join(full_run, "config.json"))))
+    assert cfg.seeds == (0, 42) and cfg.mode == "crssm"
+
+
+def test_resume_is_bit_exact(full_run, tmp_path):
+    part = _train(tmp_path, "part", [f"steps={PREFILL + CHUNK}", "seeds=0,42"])
+    assert _leaves(part)[1]["chunk"] == 1
+    cfg = trainer.resolve([f"resume={part}", f"steps={PREFILL + 3 * CHUNK}", "progress=false"])
+    trainer.train(cfg)
+    a, meta_a = _leaves(full_run)
+    b, meta_b = _leaves(part)
+    assert meta_a == meta_b
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=f"leaf {k}")
+    rows = io.read_jsonl(os.path.join(part, "metrics.jsonl"))
+    assert [r["env_steps"] for r in rows] == [PREFILL + i * CHUNK for i in range(4)]
+
+
+def test_agent_in_batch_equals_agent_alone(full_run, tmp_path):
+    alone = _train(tmp_path, "alone", [f"steps={PREFILL + 3 * CHUNK}", "seeds=42"])
+    batched, _ = _leaves(full_run)
+    single, _ = _leaves(alone)
+    # Agent 42 is index 1 of the batch; every leaf of the runner has the agent axis first.
+    worst = 0.0
+    for k in single:
+        x, y = batched[k][1], single[k][0]
+        if np.issubdtype(x.dtype, np.floating):
+            worst = max(worst, float(np.max(np.abs(x - y), initial=0.0)))
+        else:
+            np.testing.assert_array_equal(x, y)
+    assert worst < 1e-4, worst
+
+
+def test_planted_nan_stops_and_keeps_last_good_checkpoint(tmp_path):
+    with pytest.raises(trainer.NonFiniteError, match="non-finite loss"):
+        _train(tmp_path, "nan", [f"steps={PREFILL + 3 * CHUNK}"], plant_nan_after_chunk=1)
+    leaves, meta = _leaves(tmp_path / "nan")
+    assert meta["chunk"] == 1
+    assert all(np.isfinite(v).all() for v in leaves.values() if v.dtype.kind == "f")
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "train.py", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_cli_errors_are_one_line(tmp_path):
+    r = _cli("modle=crssm")
+    assert r.returncode == 2 and "did you mean 'mode'" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    r = _cli("env=cartpole", "setting=specific", "env.context=-9.8,0.5")
+    assert r.returncode != 0 and "non-physical context" in r.stderr
+    r = _cli(f"resume={tmp_path}")
+    assert r.returncode != 0 and "no config.json" in r.stderr
+    r = _cli("--help")
+    assert r.returncode == 0 and "model.deter" in r.stdout
+
+
+def test_corrupt_checkpoint_is_a_clear_error(full_run, tmp_path):
+    import shutil
+
+    broken = tmp_path / "broken"
+    shutil.copytree(full_run, broken)
+    with open(broken / io.CHECKPOINT, "r+b") as f:
+        f.truncate(1000)
+    cfg = trainer.resolve([f"resume={broken}", "progress=false"])
+    with pytest.raises(io.CheckpointError, match="corrupt checkpoint"):
+        trainer.train(cfg)
+    os.remove(broken / io.CHECKPOINT)
+    with pytest.raises(io.CheckpointError, match="no checkpoint"):
+        trainer.train(cfg)
+    assert jax.devices()[0].platform == "cpu"

@@ -1,0 +1,309 @@
+"""Contextual MJX Walker: model, contexts, dynamics, observation, reward, parity, batching.
+
+Walker jits cost 5-20 s on the CI CPU, so every test reuses a handful of compiled
+functions: one batched reset, one batched and one single 100-step env rollout, and
+one single env step for the time_limit_terminal=False wrapper.
+"""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from envs import walker
+from envs.episode import make_env
+
+T = 100  # control steps of every rollout (one compiled shape)
+C = walker.CONTEXTS
+DEFAULT = np.asarray(C.defaults, np.float32)
+
+
+@pytest.fixture(scope="module")
+def sim():
+    """Compiled functions shared by the module."""
+    physics = walker.make_physics()
+    env = make_env(physics)
+
+    def rollout(state, actions):
+        def body(s, a):
+            s = env.step(s, a)
+            row = dict(
+                obs=s.obs,
+                reward=s.reward,
+                is_first=s.is_first,
+                is_last=s.is_last,
+                is_terminal=s.is_terminal,
+                t=s.t,
+                qpos=s.physics.qpos,
+                com_vx=s.physics.sensordata[0],
+            )
+            return s, row
+
+        return jax.lax.scan(body, state, actions)
+
+    grid, _ = C.grid()
+    keys = jax.random.split(jax.random.key(0), len(grid))
+    states = jax.jit(jax.vmap(env.reset))(keys, jnp.asarray(grid)[:, None, :])
+    return dict(
+        physics=physics,
+        env=env,
+        grid=grid,
+        states=states,
+        single=jax.jit(rollout),
+        batch=jax.jit(jax.vmap(rollout)),
+    )
+
+
+def _take(states, i):
+    return jax.tree.map(lambda x: x[i], states)
+
+
+def _with_physics(sim, mj_data, context):
+    """EnvState of env 0 with its physics replaced by a C MuJoCo state in `context`."""
+    m = walker.make_mj_model(context)
+    data = mjx.put_data(m, mj_data, impl="jax")
+    ctx = jnp.asarray(context, jnp.float32)
+    return _take(sim["states"], 0).replace(
+        physics=data, context=ctx, ctx_pool=ctx[None]
+    )
+
+
+def _in_air_state(sim, context, height=20.0):
+    m = walker.make_mj_model(context)
+    d = mujoco.MjData(m)
+    d.qpos[:] = [height, 0.0, 0.2, 0.5, -0.5, 0.1, 0.3, -0.8, -0.1]
+    mujoco.mj_forward(m, d)
+    return _with_physics(sim, d, context)
+
+
+# ---------------------------------------------------------------- model & contexts
+
+
+def test_model_matches_tables():
+    m = walker.make_mj_model()
+    masses = dict(zip(walker.BODIES, m.body_mass[1:]))
+    table = dict(torso=10.673, right_thigh=4.0579, right_leg=2.7814, right_foot=2.0944)
+    for name, mass in table.items():
+        assert masses[name] == pytest.approx(mass, abs=1e-3)
+        assert masses[name.replace("right", "left")] == pytest.approx(mass, abs=1e-3)
+    assert m.body_mass.sum() == pytest.approx(28.540, abs=1e-3)
+    np.testing.assert_allclose(m.body_inertia[1], (0.44316, 0.44316, 0.02544), atol=1e-5)
+    np.testing.assert_allclose(m.body_ipos[2], (0, 0, -0.225))
+    assert (m.nq, m.nv, m.nu, m.ngeom) == (9, 9, 6, 8)
+    np.testing.assert_array_equal(m.actuator_gear[:, 0], [100, 50, 20, 100, 50, 20])
+    np.testing.assert_allclose(np.degrees(m.jnt_range[3:6]), [[-20, 100], [-150, 0], [-45, 45]])
+    np.testing.assert_array_equal(m.jnt_limited, [0, 0, 0, 1, 1, 1, 1, 1, 1])
+    np.testing.assert_allclose(m.dof_damping, [0, 0, 0] + [0.1] * 6)
+    np.testing.assert_allclose(m.dof_armature, [0, 0, 0] + [0.01] * 6)
+    # Only walker-floor contacts: walker geoms contype 1 / conaffinity 0, floor 1 / 1.
+    np.testing.assert_array_equal(m.geom_conaffinity, [1] + [0] * 7)
+    np.testing.assert_array_equal(m.geom_contype, [1] * 8)
+    assert m.opt.timestep == 0.0025
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+    assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+    assert m.sensor_type[0] == mujoco.mjtSensor.mjSENS_SUBTREELINVEL
+    # Zero pose: torso centre at 1.3, feet resting on the floor.
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    assert d.xpos[1, 2] == pytest.approx(1.3)
+    assert d.geom_xpos[4, 2] - m.geom_size[4, 0] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_context_space():
+    grid, changed = C.grid()
+    assert grid.shape == (84, 2) and len(changed) == 84
+    assert len(C.experts) == 21 and len(set(C.experts)) == 20
+    assert C.experts[0] == (0.98, 1.0) and C.experts[-1] == (2.45, 1.8)
+    counts = {
+        s: {r: C.regions(s).count(r) for r in ("I", "E", "I+E")}
+        for s in ("single_0", "single_1", "dual")
+    }
+    assert counts["single_0"] == {"I": 5, "E": 10, "I+E": 0}
+    assert counts["single_1"] == {"I": 5, "E": 9, "I+E": 0}
+    assert counts["dual"] == {"I": 13, "E": 30, "I+E": 41}
+    for bad in ([0.0, 1.0], [9.81, -0.1], [np.nan, 1.0], [9.81, np.inf]):
+        with pytest.raises(ValueError):
+            C.validate(bad)
+        with pytest.raises(ValueError):
+            walker.make_mj_model(bad)
+    C.validate([9.81, 0.0])  # zero strength is a valid (powerless) context
+
+
+def test_apply_context_patches_only_gravity_and_gear():
+    model = walker.make_mjx_model()
+    patched = walker.apply_context(model, jnp.array([3.5, 1.5]))
+    np.testing.assert_array_equal(patched.opt.gravity, [0.0, 0.0, -3.5])
+    np.testing.assert_allclose(patched.actuator_gear[:, 0], [150, 75, 30, 150, 75, 30])
+    np.testing.assert_array_equal(patched.actuator_gear[:, 1:], model.actuator_gear[:, 1:])
+    changed = [
+        a is not b
+        for a, b in zip(jax.tree.leaves(model), jax.tree.leaves(patched), strict=True)
+    ]
+    assert sum(changed) == 2
+    m = walker.make_mj_model([3.5, 1.5])
+    np.testing.assert_array_equal(m.opt.gravity, [0.0, 0.0, -3.5])
+    np.testing.assert_allclose(m.actuator_gear[:, 0], [150, 75, 30, 150, 75, 30])
+
+
+def test_reward_against_hand_values():
+    r = lambda h, zz, vx: float(walker.walk_reward(h, zz, vx))
+    assert r(1.3, 1.0, 0.0) == pytest.approx(1 / 6)
+    assert r(1.3, 1.0, 0.5) == pytest.approx(3.5 / 6)
+    assert r(1.2, 1.0, 1.0) == pytest.approx(1.0)
+    assert r(1.3, 1.0, 3.0) == pytest.approx(1.0)
+    assert r(1.3, 1.0, -1.0) == pytest.approx(1 / 6)
+    # Torso at 0.6 = one margin below 1.2 -> standing 0.1; lying flat -> upright 0.5.
+    assert r(0.6, 0.0, 2.0) == pytest.approx((3 * 0.1 + 0.5) / 4)
+    # Half a margin below: gaussian exp(-0.5 (0.5 k)^2) with k^2 = -2 ln 0.1.
+    standing = np.exp(-0.5 * 0.25 * (-2 * np.log(0.1)))
+    assert r(0.9, -1.0, 0.25) == pytest.approx(3 * standing / 4 * (5 * 0.25 + 1) / 6)
+    assert float(walker.tolerance(0.0, 1.0, np.inf, 0.5, 0.5, "linear")) == 0.0
+    assert float(walker.tolerance(0.75, 1.0, np.inf, 0.5, 0.5, "linear")) == 0.75
+
+
+# ---------------------------------------------------------------- dynamics
+
+
+@pytest.mark.parametrize("g", [4.9, 14.7])
+def test_free_fall_follows_gravity(sim, g):
+    state = _in_air_state(sim, [g, 1.0])
+    _, rows = sim["single"](state, jnp.zeros((T, 6)))
+    z = np.asarray(rows["obs"][:10, 14], np.float64)
+    n = np.arange(1, 11) * walker.N_SUBSTEPS
+    dt = 0.0025
+    # Semi-implicit Euler drops exactly g dt^2 n (n + 1) / 2 after n physics steps.
+    np.testing.assert_allclose(21.3 - z, g * dt**2 * n * (n + 1) / 2, atol=1e-3)
+    t = n * dt
+    np.testing.assert_allclose(21.3 - z, 0.5 * g * t**2, atol=g * dt * t[-1] / 2 + 1e-3)
+    # No contact and no torque: the legs keep their pose.
+    np.testing.assert_allclose(rows["qpos"][9, 3:], [0.5, -0.5, 0.1, 0.3, -0.8, -0.1], atol=1e-4)
+
+
+def test_strength_scales_joint_acceleration(sim):
+    action = jnp.zeros((T, 6)).at[:, 0].set(1.0)  # right hip only
+    dq = []
+    for s in (0.5, 1.0, 1.5):
+        _, rows = sim["single"](_in_air_state(sim, [9.81, s]), action)
+        dq.append(float(rows["qpos"][0, 3]) - 0.5)
+    assert 0 < dq[0] < dq[1] < dq[2]
+    # In the air the first control step is nearly torque-proportional.
+    np.testing.assert_allclose(np.array(dq) / dq[1], [0.5, 1.0, 1.5], rtol=0.1)
+
+
+def test_observation_layout(sim):
+    state, _ = sim["single"](_take(sim["states"], 3), jnp.full((T, 6), 0.3))
+    data, obs = state.physics, np.asarray(state.obs)
+    np.testing.assert_array_equal(obs, walker.observe(data))
+    xmat = np.asarray(data.xmat)[1:8]
+    np.testing.assert_allclose(obs[0:14:2], xmat[:, 0, 0])
+    np.testing.assert_allclose(obs[1:14:2], xmat[:, 0, 2])
+    np.testing.assert_allclose(obs[14], data.xpos[1, 2])
+    np.testing.assert_allclose(obs[15:], data.qvel)
+    # Synced after the substeps (dm_control's mj_step1): kinematics match qpos.
+    q = np.asarray(data.qpos)
+    assert obs[14] == pytest.approx(1.3 + q[0], abs=1e-5)
+    assert float(data.xmat[1, 2, 2]) == pytest.approx(np.cos(q[2]), abs=1e-5)
+
+
+def test_reset_follows_dm_control(sim):
+    q = np.asarray(sim["states"].physics.qpos)
+    np.testing.assert_array_equal(q[:, :2], 0.0)
+    assert np.all(np.abs(q[:, 2]) <= np.pi) and q[:, 2].std() > 1.0
+    rng = walker.make_mj_model().jnt_range[3:]
+    assert np.all((q[:, 3:] >= rng[:, 0]) & (q[:, 3:] <= rng[:, 1]))
+    np.testing.assert_array_equal(sim["states"].physics.qvel, 0.0)
+    np.testing.assert_allclose(sim["states"].obs[:, 14], 1.3, atol=1e-6)
+
+
+def test_parity_with_c_mujoco(sim):
+    """MJX (float32) vs C MuJoCo (float64) on the same model, 20 control steps."""
+    context = [9.81, 1.0]
+    m = walker.make_mj_model(context)
+    d = mujoco.MjData(m)
+    d.qpos[:] = [0.0, 0.0, 0.1, 0.3, -0.4, 0.1, -0.2, -0.3, 0.0]
+    mujoco.mj_forward(m, d)
+    steps = 20
+    acts = 0.8 * np.sin(0.3 * np.arange(T)[:, None] + np.arange(6)[None])
+    _, rows = sim["single"](_with_physics(sim, d, context), jnp.asarray(acts, jnp.float32))
+    qpos, reward, com_vx = [], [], []
+    for t in range(steps):
+        d.ctrl[:] = acts[t]
+        mujoco.mj_step(m, d, nstep=walker.N_SUBSTEPS)
+        mujoco.mj_forward(m, d)  # dm_control syncs the state after stepping
+        qpos.append(d.qpos.copy())
+        com_vx.append(d.sensordata[0])
+        reward.append(walker.walk_reward(d.xpos[1, 2], d.xmat[1, 8], d.sensordata[0]))
+    dq = np.abs(np.asarray(rows["qpos"][:steps]) - np.array(qpos)).max(axis=1)
+    dr = np.abs(np.asarray(rows["reward"][:steps]) - np.array(reward)).max()
+    dv = np.abs(np.asarray(rows["com_vx"][:steps]) - np.array(com_vx)).max()
+    print(f"MJX vs C: max |dqpos| per step {np.round(dq, 5)}, |dr| {dr:.2e}, |dvx| {dv:.2e}")
+    # float32 vs float64 and two different 2-iteration Newton solvers: identical until
+    # contacts become active, then small differences grow chaotically (about 1e-5
+    # for the first 18 steps and 1e-3 at step 20 from this state).
+    assert dq[:10].max() < 1e-4
+    assert dq.max() < 1e-2 and dr < 1e-2 and dv < 5e-2
+
+
+# ---------------------------------------------------------------- batching & episodes
+
+
+def test_batch_over_eval_contexts_matches_single_envs(sim):
+    actions = jax.random.uniform(jax.random.key(1), (84, T, 6), minval=-1, maxval=1)
+    _, rows = sim["batch"](sim["states"], actions)
+    obs = np.asarray(rows["obs"])
+    assert obs.shape == (84, T, 24) and np.isfinite(obs).all()
+    np.testing.assert_allclose(sim["states"].context, sim["grid"])
+    for i in (0, 40, 83):
+        _, single = sim["single"](_take(sim["states"], i), actions[i])
+        np.testing.assert_allclose(single["obs"], obs[i], atol=1e-5, rtol=0)
+
+
+def test_same_key_same_trajectory_contexts_diverge(sim):
+    actions = jax.random.uniform(jax.random.key(2), (T, 6), minval=-1, maxval=1)
+    base = _take(sim["states"], 0)
+    _, a = sim["single"](base, actions)
+    _, b = sim["single"](base, actions)
+    np.testing.assert_array_equal(a["obs"], b["obs"])
+    ctx = jnp.array([14.7, 1.5])
+    _, c = sim["single"](base.replace(context=ctx, ctx_pool=ctx[None]), actions)
+    assert np.abs(np.asarray(a["obs"]) - np.asarray(c["obs"])).max() > 0.1
+
+
+def test_time_limit_marks_terminal_then_resets(sim):
+    state = _take(sim["states"], 5).replace(t=jnp.int32(999))
+    _, rows = sim["single"](state, jnp.zeros((T, 6)))
+    assert bool(rows["is_last"][0]) and bool(rows["is_terminal"][0])
+    assert int(rows["t"][0]) == 1000
+    assert bool(rows["is_first"][1]) and float(rows["reward"][1]) == 0.0
+    assert int(rows["t"][1]) == 0 and not bool(rows["is_last"][1:].any())
+    # time_limit_terminal=False: truncation is last but not terminal.
+    env = make_env(sim["physics"], time_limit_terminal=False)
+    s = jax.jit(env.step)(state, jnp.zeros(6))
+    assert bool(s.is_last) and not bool(s.is_terminal)
+
+
+# ---------------------------------------------------------------- rendering
+
+
+def test_capsule_segments_zero_pose():
+    m = walker.make_mj_model()
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    data = mjx.put_data(m, d, impl="jax")
+    a, b = walker.capsule_segments(data, jnp.asarray(m.geom_size[1:8, 1]))
+    np.testing.assert_allclose(a[0], [0.0, 1.0], atol=1e-6)  # torso: z 1.0 .. 1.6
+    np.testing.assert_allclose(b[0], [0.0, 1.6], atol=1e-6)
+    np.testing.assert_allclose(a[3], [-0.04, 0.05], atol=1e-6)  # foot along x
+    np.testing.assert_allclose(b[3], [0.16, 0.05], atol=1e-6)
+
+
+def test_render(sim):
+    render = pytest.importorskip("envs.render")
+    if not hasattr(render, "walker_frame"):
+        pytest.skip("envs.render.walker_frame not written yet")
+    state = _take(sim["states"], 0)
+    image = jax.jit(sim["physics"].render)(state.physics, state.context)
+    assert image.shape == (64, 64, 3) and image.dtype == jnp.uint8
+    assert int(image.max()) > int(image.min())
