@@ -1,10 +1,11 @@
 """Pure-JAX planar rasteriser: 64x64x3 uint8 frames of CartPole and Walker.
 
-Every shape is evaluated per pixel by broadcasting the pixel grid [64, 64, 1] against the
-shapes [K] with elementwise ops only: on the CPU a matrix-product formulation was ~10x
-slower because XLA did not fuse it (platform.md, Rendering). Coverage is the exact 1-D
-box-filter overlap along each shape axis, so thin (~1 px) features still show as partial
-colour, as with the authors' PIL bilinear resize (benchmark.md 7).
+Every shape is evaluated per pixel by broadcasting the pixel grid against the shapes
+(walker: [K, 1, 1] x [1, 64, 64]) with elementwise ops only: on the CPU a
+matrix-product formulation was ~10x slower because XLA did not fuse it (platform.md,
+Rendering). Coverage is the exact 1-D box-filter overlap along each shape axis, so thin
+(~1 px) features still show as partial colour, as with the authors' PIL bilinear resize
+(benchmark.md 7).
 
 Coordinates: continuous pixel coords (u, v) = (column, row); pixel (r, c) has centre
 (c + 0.5, r + 0.5); v grows downward.
@@ -20,7 +21,7 @@ import scipy.ndimage
 Array = jax.Array
 SIZE = 64
 
-# --- CartPole: gym's 600x400 (W x H) pygame image, resized to 64x64 --------------------
+# --- CartPole: gym's 600x400 (W x H) pygame image, resized to 64x64 -------------------
 _GYM_W, _GYM_H = 600.0, 400.0
 SX = SIZE / _GYM_W  # native px -> output px, horizontal (0.1067)
 SY = SIZE / _GYM_H  # vertical (0.16): 1.5x more than SX, the resize squash
@@ -44,6 +45,7 @@ VIEW_W = 3.2  # metres across the frame, centred on cam_x
 VIEW_Z = (-0.35, 2.05)  # z at the bottom and top edges
 WALKER_PX_PER_M_X = SIZE / VIEW_W  # 20
 WALKER_PX_PER_M_Z = SIZE / (VIEW_Z[1] - VIEW_Z[0])  # 26.7
+_WALKER_PX_PER_M = float(np.sqrt(WALKER_PX_PER_M_X * WALKER_PX_PER_M_Z))
 FLOOR_TILE = 0.25  # checker tile size in metres (world-fixed, so it scrolls)
 BODY_RGB = (0.7, 0.5, 0.3)  # dm_control material "self"
 SKY_TOP, SKY_HORIZON = (0.4, 0.6, 0.8), (0.08, 0.12, 0.2)  # dm_control-like gradient
@@ -58,7 +60,7 @@ def _grid() -> tuple[Array, Array]:
 
 
 def interval_coverage(t: Array, half: Array) -> Array:
-    """Overlap of a unit pixel centred at offset t with the interval [-half, half]; 0..1."""
+    """Overlap (0..1) of a unit pixel centred at offset t with [-half, half]."""
     # Exact 1-D box filter; unlike clip(0.5 - sdf) it stays right for widths below 1 px.
     return jnp.clip(jnp.minimum(t + 0.5, half) - jnp.maximum(t - 0.5, -half), 0.0, 1.0)
 
@@ -68,12 +70,17 @@ def over(dst: Array, rgb: Array, alpha: Array) -> Array:
     return dst * (1.0 - alpha) + rgb * alpha
 
 
-def segment_distance(p: Array, a: Array, b: Array) -> tuple[Array, Array]:
-    """Distance [...] from points p [..., 2] to segments a->b [..., 2], and offset [..., 2]."""
-    ab = b - a
-    t = jnp.sum((p - a) * ab, -1) / jnp.maximum(jnp.sum(ab * ab, -1), 1e-12)
-    d = p - (a + jnp.clip(t, 0.0, 1.0)[..., None] * ab)
-    return jnp.sqrt(jnp.sum(d * d, -1) + 1e-12), d
+def segment_distance2(
+    px: Array, pz: Array, ax: Array, az: Array, bx: Array, bz: Array
+) -> Array:
+    """Squared distance from points (px, pz) to segments a->b; inputs broadcast
+    (e.g. pixels [64, 64, 1] against shapes [K] -> [64, 64, K])."""
+    # Component-wise: with (x, z) as a size-2 minor axis the walker ran 3.7x slower.
+    abx, abz = bx - ax, bz - az
+    inv = 1.0 / jnp.maximum(abx * abx + abz * abz, 1e-12)
+    t = jnp.clip(((px - ax) * abx + (pz - az) * abz) * inv, 0.0, 1.0)
+    ox, oz = px - (ax + t * abx), pz - (az + t * abz)
+    return ox * ox + oz * oz
 
 
 def _to_uint8(img: Array) -> Array:
@@ -81,13 +88,15 @@ def _to_uint8(img: Array) -> Array:
 
 
 def cartpole_frame(x: Array, theta: Array, length: Array) -> Array:
-    """Cart position x [], pole angle theta [] (+ leans to +x), half-length [] -> [64, 64, 3] u8."""
+    """Cart x [], pole angle theta [] (+: to +x), half-length [] -> [64, 64, 3] u8."""
     u, v = _grid()
     x, theta, length = (jnp.asarray(a, jnp.float32) for a in (x, theta, length))
     cu = (x + 2.4) * CART_PX_PER_M  # cart centre column (continuous)
     img = jnp.full((SIZE, SIZE, 3), 255.0, jnp.float32)
 
-    cart = interval_coverage(u - cu, _CART_HW) * interval_coverage(v - TRACK_V, _CART_HH)
+    cart = interval_coverage(u - cu, _CART_HW) * interval_coverage(
+        v - TRACK_V, _CART_HH
+    )
     img = over(img, jnp.asarray(BLACK, jnp.float32), cart)
 
     # Pole: gym's 10 x 250L native-px box from 5 px below the pivot, rotated by theta,
@@ -117,75 +126,82 @@ def cartpole_frame(x: Array, theta: Array, length: Array) -> Array:
     return _to_uint8(img)
 
 
-def _soft_sign(phase: Array, tile_px: Array) -> Array:
-    """Anti-aliased square wave (+-1) of a coordinate in tiles; tile_px = px per tile."""
-    # sin(pi*phase) * tile/pi ~ signed distance (tiles) to the nearest edge near edges.
-    return jnp.clip(jnp.sin(jnp.pi * phase) * tile_px / jnp.pi, -1.0, 1.0)
+def _soft_square(phase: Array, tile_px: float) -> Array:
+    """Anti-aliased square wave (+1 even tiles, -1 odd) of a coordinate in tiles."""
+    # Signed distance (tiles) to the nearest tile edge, via a triangle wave: cheaper
+    # than sin on the CPU. Box-filter coverage of an edge at d px is 0.5 + d, so the
+    # soft sign is 2d.
+    d = 0.5 - jnp.abs(jnp.mod(phase + 0.5, 2.0) - 1.0)
+    return jnp.clip(2.0 * tile_px * d, -1.0, 1.0)
 
 
 def walker_background(cam_x: Array) -> Array:
-    """Sky gradient plus the world-fixed checker floor (z < 0) for camera x [] -> [64, 64, 3]."""
+    """Sky gradient, world-fixed checker floor (z < 0); camera x [] -> [64, 64, 3]."""
     u, v = _grid()
     u, v = u[..., 0], v[..., 0]
     z = VIEW_Z[1] - v / WALKER_PX_PER_M_Z
     wx = cam_x + (u - 0.5 * SIZE) / WALKER_PX_PER_M_X
     z_h = jnp.clip(z / VIEW_Z[1], 0.0, 1.0)[..., None]  # 0 at the horizon, 1 at top
-    sky = jnp.asarray(SKY_HORIZON) + (jnp.asarray(SKY_TOP) - jnp.asarray(SKY_HORIZON)) * z_h
+    sky = (
+        jnp.asarray(SKY_HORIZON)
+        + (jnp.asarray(SKY_TOP) - jnp.asarray(SKY_HORIZON)) * z_h
+    )
     # Checker in (x, z): x stripes make forward motion visible; z rows fake depth.
-    chk = _soft_sign(wx / FLOOR_TILE, FLOOR_TILE * WALKER_PX_PER_M_X)
-    chk = chk * _soft_sign(z / (0.5 * FLOOR_TILE), 0.5 * FLOOR_TILE * WALKER_PX_PER_M_Z)
+    chk = _soft_square(wx / FLOOR_TILE, FLOOR_TILE * WALKER_PX_PER_M_X)
+    chk = chk * _soft_square(
+        z / (0.5 * FLOOR_TILE), 0.5 * FLOOR_TILE * WALKER_PX_PER_M_Z
+    )
     t = (0.5 + 0.5 * chk)[..., None]
-    floor = jnp.asarray(FLOOR_RGB[0]) + (jnp.asarray(FLOOR_RGB[1]) - jnp.asarray(FLOOR_RGB[0])) * t
+    floor = (
+        jnp.asarray(FLOOR_RGB[0])
+        + (jnp.asarray(FLOOR_RGB[1]) - jnp.asarray(FLOOR_RGB[0])) * t
+    )
     floor_a = jnp.clip(0.5 - z * WALKER_PX_PER_M_Z, 0.0, 1.0)[..., None]  # AA horizon
     return over(sky, floor, floor_a)
 
 
+# Capsule 0 is painted in front, K-1 at the back. The optional shade [K] scales each
+# capsule's colour; its default, 1.0 for the first (K+1)//2 capsules and 0.7 for the
+# rest, fits dm_control's body order (torso, right thigh/leg/foot, left thigh/leg/foot):
+# the near (right) limbs are bright and in front of the dimmer far (left) ones.
 def walker_frame(
     seg_a: Array, seg_b: Array, radius: Array, cam_x: Array, shade: Array | None = None
 ) -> Array:
-    """Capsules seg_a/seg_b [K, 2] world (x, z), radius [K], camera x [] -> [64, 64, 3] u8.
-
-    Capsule 0 is in front and K-1 at the back. shade [K] scales each body's colour; the
-    default is 1.0 for the first (K+1)//2 capsules and 0.7 for the rest, which in
-    dm_control's body order (torso, right thigh/leg/foot, left thigh/leg/foot) puts the
-    near (right) limbs bright over the dimmer far (left) limbs.
-    """
+    """Capsules seg_a, seg_b [K, 2] (x, z), radius [K], camera x [] -> [64, 64, 3]."""
     seg_a, seg_b = jnp.asarray(seg_a, jnp.float32), jnp.asarray(seg_b, jnp.float32)
     radius, cam_x = jnp.asarray(radius, jnp.float32), jnp.asarray(cam_x, jnp.float32)
     k = seg_a.shape[0]
     if shade is None:
         shade = jnp.where(jnp.arange(k) < (k + 1) // 2, 1.0, 0.7)
     u, v = _grid()
+    # Shapes lead ([K, 1, 1] against pixels [1, 64, 64]) so the minor axis is the 64
+    # pixel columns: with K minor, XLA vectorised 7-wide and ran 1.5x slower on the CPU.
+    u, v = u[None, :, :, 0], v[None, :, :, 0]
     # Camera-relative world coords, so shifting bodies and camera together is exact.
-    p = jnp.stack(
-        [
-            jnp.broadcast_to((u - 0.5 * SIZE) / WALKER_PX_PER_M_X, (SIZE, SIZE, 1)),
-            jnp.broadcast_to(VIEW_Z[1] - v / WALKER_PX_PER_M_Z, (SIZE, SIZE, 1)),
-        ],
-        -1,
-    )  # [64, 64, 1, 2]
-    rel = jnp.array([1.0, 0.0], jnp.float32) * cam_x
-    dist, off = segment_distance(p, seg_a - rel, seg_b - rel)  # [64, 64, K]
-    # World distance -> output px along the local normal (the view is anisotropic).
-    n = off / dist[..., None]
-    m_per_px = 1.0 / jnp.sqrt(
-        (n[..., 0] * WALKER_PX_PER_M_X) ** 2 + (n[..., 1] * WALKER_PX_PER_M_Z) ** 2 + 1e-12
-    )
-    sdf_px = (dist - radius) / m_per_px
-    alpha = jnp.clip(0.5 - sdf_px, 0.0, 1.0)  # [64, 64, K]
-    # Headlit tube: brightness ~ normal . view, darkest at the rim.
-    rho = jnp.clip(dist / radius, 0.0, 1.0)
-    light = _AMBIENT + (1.0 - _AMBIENT) * jnp.sqrt(1.0 - rho**2 + 1e-6)
-    rgb = jnp.asarray(BODY_RGB) * (shade * light)[..., None]  # [64, 64, K, 3]
-    # Front-to-back "over": capsule k is seen through the transmittance of 0..k-1.
-    trans = jnp.cumprod(1.0 - alpha, axis=-1)
-    before = jnp.concatenate([jnp.ones_like(trans[..., :1]), trans[..., :-1]], -1)
-    body = jnp.sum((before * alpha)[..., None] * rgb, axis=-2)
-    img = body + trans[..., -1:] * walker_background(cam_x)
+    px = (u - 0.5 * SIZE) / WALKER_PX_PER_M_X
+    pz = VIEW_Z[1] - v / WALKER_PX_PER_M_Z
+    col = lambda a: a[:, None, None]  # [K] -> [K, 1, 1]
+    ax, az = col(seg_a[:, 0] - cam_x), col(seg_a[:, 1])
+    bx, bz = col(seg_b[:, 0] - cam_x), col(seg_b[:, 1])
+    radius, shade = col(radius), col(jnp.asarray(shade, jnp.float32))
+    d2 = segment_distance2(px, pz, ax, az, bx, bz)  # [K, 64, 64]
+    # The zero level set is exact; only the 1-px AA ramp uses an isotropic scale (the
+    # geometric mean of the 20 and 26.7 px/m axes): saves a sqrt and a divide per
+    # pixel-shape.
+    alpha = jnp.clip(0.5 - (jnp.sqrt(d2) - radius) * _WALKER_PX_PER_M, 0.0, 1.0)
+    # Headlit tube: brightness ~ normal . view = sqrt(1 - (d / r)^2), darkest at rims.
+    rho2 = jnp.minimum(d2 * (1.0 / radius**2), 1.0)
+    light = shade * (_AMBIENT + (1.0 - _AMBIENT) * jnp.sqrt(1.0 - rho2))
+    body = jnp.asarray(BODY_RGB, jnp.float32)
+    # Paint back (K-1) to front (0) in an unrolled loop: front-to-back with a cumprod
+    # over K was 1.4x slower on the CPU.
+    img = walker_background(cam_x)
+    for i in reversed(range(k)):
+        img = over(img, body * light[i, :, :, None], alpha[i, :, :, None])
     return _to_uint8(255.0 * img)
 
 
-# --- host-side analysis -----------------------------------------------------------------
+# --- host-side analysis ---------------------------------------------------------------
 _W = np.asarray(WHITE, np.float32)
 _D = _W - np.asarray(POLE_RGB, np.float32)  # white -> tan direction
 POLE_AREA_PER_PX = 2.0 * _POLE_HW * SX  # pole area (px^2) per px of upright length
@@ -196,18 +212,18 @@ AXLE_HIDDEN_PX = TRACK_V - _AXLE_OFFSET + _POLE_HW * SY - POLE_ROW_MAX
 
 
 def pole_alpha(frame: np.ndarray) -> np.ndarray:
-    """Per-pixel pole coverage [64, 64] in 0..1 of a CartPole frame [64, 64, 3] (host)."""
+    """Per-pixel pole coverage [64, 64] (0..1) of a CartPole frame [64, 64, 3], host."""
     w = _W - np.asarray(frame, np.float32)
     a = (w @ _D) / (_D @ _D)  # position on the white -> tan line
     resid = np.linalg.norm(w - a[..., None] * _D, axis=-1)
     # Keep colours whose offset from white points at tan: greys (23 deg away), black,
     # the blue-grey axle and their mixes are rejected; the slack absorbs mild noise.
-    on_line = resid < 0.2 * np.linalg.norm(w, axis=-1) + 10.0
+    on_line = resid < 0.25 * np.linalg.norm(w, axis=-1) + 15.0
     return np.where(on_line, np.clip(a, 0.0, 1.0), 0.0)
 
 
 def pole_extent_px(frame: np.ndarray) -> float:
-    """Pole length of a CartPole frame [64, 64, 3] in upright-pole px (~40 L), host-side.
+    """Pole length (~40 L px) of a CartPole frame [64, 64, 3], host-side.
 
     Rows of the largest pole-coloured blob count min(1, coverage / pole width) each, so
     interior rows are immune to noise and anti-aliasing and only the tip is fractional;
