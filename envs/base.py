@@ -8,7 +8,8 @@ dynamics, ``Env`` for the episodic wrapper in ``envs/episode.py``).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -101,7 +102,7 @@ class ContextSpace:
         contexts, changed = self.grid()
         inside = self.inside(setting, contexts)
         out: list[str | None] = []
-        for ins, ch in zip(inside, changed):
+        for ins, ch in zip(inside, changed, strict=False):
             if setting in ("single_0", "single_1"):
                 i = int(setting[-1])
                 if ch not in ((), (i,)):

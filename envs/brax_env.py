@@ -11,12 +11,35 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from brax.envs.base import Env, State
 
 from envs.base import Physics
 
 Array = jax.Array
 OBS_MODES = ("features", "pixels")
+
+
+def _device_put_replicated(x, devices):
+    """Public-API stand-in for the removed jax.device_put_replicated: [D, ...] leaves."""
+    mesh = jax.sharding.Mesh(np.array(devices), ("_replicated",))
+    sharding = jax.sharding.NamedSharding(
+        mesh, jax.sharding.PartitionSpec("_replicated")
+    )
+    return jax.tree.map(
+        lambda v: jax.device_put(jnp.stack([jnp.asarray(v)] * len(devices)), sharding),
+        x,
+    )
+
+
+def ensure_brax_jax_compat() -> None:
+    """Let brax 0.14.2's trainers run on jax 0.10 (google/brax#671); idempotent."""
+    # brax's ppo/sac/apg train and brax.training.pmap still call
+    # jax.device_put_replicated, which jax 0.10 removed (AttributeError on access).
+    try:
+        jax.device_put_replicated  # noqa: B018
+    except AttributeError:
+        jax.device_put_replicated = _device_put_replicated
 
 
 class BraxAdapter(Env):

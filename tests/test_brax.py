@@ -3,11 +3,12 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from brax.envs.wrappers import training as brax_training
 from brax.training.agents.ppo import train as ppo
 
 from envs import cartpole as cp
-from envs.brax_env import BraxAdapter
+from envs.brax_env import BraxAdapter, ensure_brax_jax_compat
 
 POOL = jnp.float32([[9.8, 0.5], [4.9, 0.35], [14.7, 0.75], [19.6, 1.0]])
 
@@ -20,6 +21,24 @@ def test_adapter_interface():
     env = _env()
     assert env.action_size == 1 and env.observation_size == 4
     assert env.backend == "mjx" and env.unwrapped is env
+    with pytest.raises(ValueError):
+        BraxAdapter(cp.make_physics("carl"), POOL[:, :1])
+    with pytest.raises(ValueError):
+        BraxAdapter(cp.make_physics("carl"), POOL, obs="rgb")
+
+
+def test_pixel_observations():
+    render = pytest.importorskip("envs.render")
+    if not hasattr(render, "cartpole_frame"):
+        pytest.skip("envs.render.cartpole_frame not written yet")
+    env = BraxAdapter(cp.make_physics("carl"), POOL, obs="pixels")
+    state = env.reset(jax.random.PRNGKey(0))
+    assert env.observation_size == {"pixels/view_0": (64, 64, 3)}
+    image = np.asarray(state.obs["pixels/view_0"])
+    assert image.shape == (64, 64, 3) and image.dtype == np.float32
+    assert 0.0 <= image.min() < image.max() <= 1.0
+    state = env.step(state, jnp.ones((1,)))
+    assert np.any(np.asarray(state.obs["pixels/view_0"]) != image)  # the cart moved
 
 
 def test_wrapped_env_pushes_cart_terminates_and_auto_resets():
@@ -61,6 +80,7 @@ def test_wrapped_env_pushes_cart_terminates_and_auto_resets():
 
 
 def test_brax_ppo_trains_on_cartpole():
+    ensure_brax_jax_compat()
     make_policy, params, metrics = ppo.train(
         environment=_env(),
         num_timesteps=256,
@@ -72,6 +92,7 @@ def test_brax_ppo_trains_on_cartpole():
         num_updates_per_batch=1,
         num_evals=1,
         num_eval_envs=4,
+        use_pmap_on_reset=False,
         seed=0,
     )
     leaves = jax.tree.leaves(params)

@@ -165,6 +165,13 @@ def test_mjx_qacc_equals_consistent_analytic_cartpole():
     x_acc = temp - pml * th_acc * np.cos(th) / big_m
     want = np.stack([x_acc, th_acc], 1)
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-4 * np.abs(want).max())
+    # At L = 0.5 the consistent model and CARL's frozen-mass equations coincide.
+    half = np.stack([gravity, np.full(n, 0.5)], 1)
+    got = qacc(jnp.float32(states), jnp.float32(half), jnp.float32(ctrl))
+    carl = jax.vmap(cp.carl_accelerations)(
+        jnp.float32(states), jnp.float32(10.0 * ctrl), jnp.float32(half)
+    )
+    np.testing.assert_allclose(got, np.stack(carl, 1), rtol=1e-4, atol=1e-4)
 
 
 def test_carl_step_reproduces_gym_with_frozen_masses():
