@@ -1,0 +1,300 @@
+"""Scoring protocol (benchmark.md 8-10) on hand-worked examples; numpy + rliable only."""
+
+import numpy as np
+import pytest
+import scipy.stats
+from rliable import library as rly
+from rliable import metrics
+
+from envs.base import ContextSpace
+from mjx_dreamer import scoring as sc
+
+# Direct rliable calls below: arch's "random_state is deprecated" is not ours.
+pytestmark = pytest.mark.filterwarnings("ignore:random_state:FutureWarning")
+
+G_SI = (0.98, 1.715, 2.45, 3.185, 3.92, 15.68, 16.66, 17.64, 18.62, 19.6)
+G_DE = (0.98, 2.45, 3.92, 15.68, 17.64, 19.6)
+# Spaces rebuilt from benchmark.md 4, 8.1 and 9.2 (independent of envs/*.py).
+SPACES = {
+    "cartpole": ContextSpace(
+        names=("gravity", "length"),
+        defaults=(9.8, 0.5),
+        lower=(0.0, 0.0),
+        strict=(True, True),
+        train_lo=(4.9, 0.35),
+        train_hi=(14.7, 0.75),
+        interp_single=((4.9, 7.35, 9.8, 12.25, 14.7), (0.4, 0.5, 0.6, 0.7)),
+        extrap_single=(G_SI, (0.1, 0.15, 0.2, 0.25, 0.3, 0.8, 0.85, 0.9, 0.95, 1.0)),
+        interp_double=((4.9, 9.8, 14.7), (0.5, 0.7)),
+        extrap_double=(G_DE, (0.1, 0.2, 0.3, 0.8, 0.9, 1.0)),
+        experts=(
+            *((g, 0.5) for g in (0.98, 2.45, 3.92, 4.9, 9.8, 14.7, 15.68, 17.64, 19.6)),
+            *((9.8, v) for v in (0.1, 0.2, 0.3, 0.5, 0.7, 0.8, 0.9, 1.0)),
+            (2.45, 0.2),
+            (17.64, 0.2),
+            (17.64, 0.9),
+            (2.45, 0.9),
+        ),
+    ),
+    "walker": ContextSpace(
+        names=("gravity", "actuator_strength"),
+        defaults=(9.81, 1.0),
+        lower=(0.0, 0.0),
+        strict=(True, False),
+        train_lo=(4.9, 0.5),
+        train_hi=(14.7, 1.5),
+        interp_single=((4.9, 7.35, 9.81, 12.25, 14.7), (0.5, 0.75, 1.0, 1.25, 1.5)),
+        extrap_single=(G_SI, (0.1, 0.2, 0.3, 0.4, 1.6, 1.7, 1.8, 1.9, 2.0)),
+        interp_double=((4.9, 9.81, 14.7), (0.5, 1.0, 1.5)),
+        extrap_double=(G_DE, (0.1, 0.3, 1.6, 1.8, 2.0)),
+        experts=(
+            *(
+                (g, 1.0)
+                for g in (0.98, 2.45, 3.92, 4.9, 9.81, 14.7, 15.68, 17.64, 19.6)
+            ),
+            *((9.81, s) for s in (0.1, 0.3, 0.5, 1.0, 1.5, 1.6, 1.8, 2.0)),
+            (2.45, 0.3),
+            (17.64, 0.3),
+            (17.64, 1.8),
+            (2.45, 1.8),
+        ),
+    ),
+}
+COUNTS = {  # benchmark.md 8.3: (I, E, I+E) per setting
+    "cartpole": {"single_0": (5, 10, 0), "single_1": (4, 10, 0), "dual": (10, 36, 38)},
+    "walker": {"single_0": (5, 10, 0), "single_1": (5, 9, 0), "dual": (13, 30, 41)},
+}
+
+
+@pytest.mark.parametrize("env", ["cartpole", "walker"])
+def test_grid_and_region_counts(env):
+    space = SPACES[env]
+    contexts, changed = space.grid()
+    assert contexts.shape == (84, 2) and len(changed) == 84
+    assert len(space.experts) == 21 and len({tuple(e) for e in space.experts}) == 20
+    for setting, (n_i, n_e, n_ie) in COUNTS[env].items():
+        reg = space.regions(setting)
+        assert (reg.count("I"), reg.count("E"), reg.count("I+E")) == (n_i, n_e, n_ie)
+        assert sum(r is not None for r in reg) == n_i + n_e + n_ie
+
+
+@pytest.mark.parametrize("env", ["cartpole", "walker"])
+def test_env_context_spaces_match_benchmark(env):
+    import envs
+
+    try:
+        space = envs.context_space(env)
+    except (ImportError, AttributeError) as e:
+        pytest.skip(f"envs.{env} not importable yet: {e}")
+    ref = SPACES[env]
+    assert np.allclose(space.grid()[0], ref.grid()[0])
+    assert space.grid()[1] == ref.grid()[1]
+    assert np.allclose(space.experts, ref.experts)
+    for s in sc.COMPARISONS:
+        assert space.regions(s) == ref.regions(s)
+
+
+def _keys(env):
+    keys, er, rr = sc.expert_table(SPACES[env], _expert_rows(env), _random_rows(env))
+    return keys, er, rr
+
+
+def _expert_rows(env, seeds=(0, 42)):
+    rows = []
+    for i, e in enumerate(SPACES[env].experts):
+        for j, s in enumerate(seeds):
+            rows.append(
+                dict(seed=s, context=list(np.float32(e)), mean=100.0 + i + 10 * j)
+            )
+    return rows
+
+
+def _random_rows(env):
+    return [
+        dict(seed=s, context=list(e), mean=float(s))
+        for e in SPACES[env].experts
+        for s in (1, 3)
+    ]
+
+
+def test_expert_table_dedup_and_max_over_seeds():
+    keys, er, rr = _keys("cartpole")
+    exp = [tuple(e) for e in SPACES["cartpole"].experts]
+    uniq = list(dict.fromkeys(exp))
+    assert len(keys) == 20 and [tuple(k) for k in keys] == uniq
+    # (9.8, 0.5) is expert #4 and #12: both its rows count, max over all seeds.
+    assert er[4] == 100.0 + 12 + 10 and er[0] == 110.0 and np.all(rr == 3.0)
+    # A later checkpoint of the same seed replaces the earlier one.
+    rows = [
+        dict(seed=0, context=[0.98, 0.5], mean=m, checkpoint_step=t)
+        for m, t in ((400, 1), (300, 2))
+    ]
+    with pytest.warns(UserWarning, match="no random baseline"):
+        k, e, r = sc.expert_table(SPACES["cartpole"], rows, [])
+    assert k.tolist() == [[0.98, 0.5]] and e.tolist() == [300.0] and r.tolist() == [0.0]
+
+
+def test_nearest_expert_midpoint_ties_first_in_list():
+    keys, _, _ = _keys("cartpole")
+    grid = sc.snap(SPACES["cartpole"].grid()[0])
+    regions = SPACES["cartpole"].regions("single_0")
+    ctx = grid[[r is not None for r in regions]]  # the 15 gravity-sweep contexts
+    idx, cand = sc.nearest_expert(ctx, keys)
+    last, _ = sc.nearest_expert(ctx, keys, tie="last")
+    near = {float(c[0]): tuple(keys[i]) for c, i in zip(ctx, idx, strict=True)}
+    near_last = {float(c[0]): tuple(keys[i]) for c, i in zip(ctx, last, strict=True)}
+    assert near[7.35] == (4.9, 0.5) and near_last[7.35] == (9.8, 0.5)
+    assert near[12.25] == (9.8, 0.5) and near_last[12.25] == (14.7, 0.5)
+    assert near[1.715] == (0.98, 0.5) and near_last[1.715] == (2.45, 0.5)
+    tied = {float(c[0]) for c, k in zip(ctx, cand, strict=True) if len(k) > 1}
+    assert tied == {1.715, 3.185, 7.35, 12.25, 16.66, 18.62}  # benchmark.md 9.3
+    # float32 round trip of the contexts must not break the ties.
+    idx32, _ = sc.nearest_expert(np.float32(ctx), np.float32(keys))
+    assert np.array_equal(idx32, idx)
+
+
+def test_nearest_expert_walker_ties_and_default_first():
+    keys, _, _ = _keys("walker")
+    grid = sc.snap(SPACES["walker"].grid()[0])
+    for setting, dim, want in (
+        ("single_0", 0, {1.715, 3.185, 16.66, 18.62}),
+        ("single_1", 1, {0.2, 0.4, 0.75, 1.25, 1.7, 1.9}),
+    ):
+        ctx = grid[[r is not None for r in SPACES["walker"].regions(setting)]]
+        idx, cand = sc.nearest_expert(ctx, keys)
+        assert {
+            float(c[dim]) for c, k in zip(ctx, cand, strict=True) if len(k) > 1
+        } == want
+    # strength 0.75 ties 0.5 and 1.0; the default (9.81, 1.0) comes first in list order
+    # (it is already expert #4 of the gravity list).
+    k = keys[idx[np.flatnonzero(np.isclose(ctx[:, 1], 0.75))[0]]]
+    assert tuple(k) == (9.81, 1.0)
+
+
+def test_single_setting_fixed_dim_is_infinitely_far():
+    # Only an off-axis expert (2.45, 0.45) and the default: in single_0 the length dim
+    # has max - min = 0, so the 0.05 length offset / 1e-6 dwarfs any gravity distance.
+    keys = np.array([[2.45, 0.45], [9.8, 0.5]])
+    ctx = np.array([[0.98, 0.5], [2.45, 0.5], [9.8, 0.5], [19.6, 0.5]])
+    idx, _ = sc.nearest_expert(ctx, keys)
+    assert idx.tolist() == [1, 1, 1, 1]
+    # Once length varies too (range 0.1-0.5), the off-axis expert wins near g = 2.45:
+    # (2.45, 0.5): 0.05 / 0.4 = 0.125 < 7.35 / 18.62 = 0.395.
+    idx, _ = sc.nearest_expert(np.vstack([ctx, [[9.8, 0.1]]]), keys)
+    assert idx.tolist() == [0, 0, 1, 1, 0]
+
+
+def test_normalize_hand_worked():
+    keys = np.array([[4.9, 0.5], [9.8, 0.5], [14.7, 0.5]])
+    er, rr = np.array([500.0, 400.0, 300.0]), np.array([20.0, 40.0, 60.0])
+    ctx = np.array([[4.9, 0.5], [7.35, 0.5], [12.25, 0.5], [14.7, 0.5]])
+    ret = np.array([[500.0, 260.0, 220.0, 60.0], [20.0, 740.0, 40.0, 540.0]])
+    want = np.array([[1.0, 0.5, 0.5, 0.0], [0.0, 1.5, 0.0, 2.0]])  # not clipped
+    assert np.allclose(sc.normalize(ret, ctx, keys, er, rr), want)
+    # tie="last": 7.35 -> 9.8 (400/40), 12.25 -> 14.7 (300/60).
+    got = sc.normalize(ret, ctx, keys, er, rr, tie="last")
+    assert np.allclose(got[:, 1:3], [[220 / 360, 160 / 240], [700 / 360, -20 / 240]])
+
+
+def _grid_rows(env, setting, mode, seeds, value):
+    grid, changed = SPACES[env].grid()
+    return [
+        dict(
+            mode=mode,
+            setting=setting,
+            seed=s,
+            context=list(c),
+            mean=value(s, i),
+            policy="sampled",
+            checkpoint_step=1,
+        )
+        for s in seeds
+        for i, c in enumerate(grid)
+    ]
+
+
+def test_score_matrix_default_agent_filtered_like_setting():
+    ex = _keys("cartpole")
+    rows = _grid_rows(
+        "cartpole", "default", "default", (3, 0, 42), lambda s, i: 100.0 + i
+    )
+    rows += _grid_rows("cartpole", "dual", "crssm", (0,), lambda s, i: 7.0)
+    rows = [
+        r for r in rows if not (r["seed"] == 42 and r["context"][1] == np.float32(0.1))
+    ]
+    # seed 42 lacks length 0.1: dropped where that context is scored (single_1, dual).
+    for setting, n in (("single_0", 15), ("single_1", 14), ("dual", 84)):
+        c = sc.score_matrix(rows, SPACES["cartpole"], setting, "default", ex)
+        seeds, dropped = ([0, 42, 3], []) if setting == "single_0" else ([0, 3], [42])
+        assert (c.seeds, c.dropped_seeds) == (seeds, dropped)
+        assert c.scores.shape == (len(seeds), n) and not c.raw
+        reg = SPACES["cartpole"].regions(setting)
+        assert [reg[g] for g in c.grid_index] == c.region.tolist()
+        manual = sc.normalize(c.returns, c.contexts, *ex)
+        assert np.allclose(c.scores, manual)
+    assert sc.score_matrix(rows, SPACES["cartpole"], "single_0", "crssm", ex) is None
+    raw = sc.score_matrix(rows, SPACES["cartpole"], "dual", "crssm", None)
+    assert (
+        raw.raw
+        and np.all(raw.scores == 7.0)
+        and raw.region_scores("I+E").shape == (1, 38)
+    )
+
+
+def test_iqm_matches_trim_mean_and_rliable():
+    x = np.random.default_rng(1).normal(size=(7, 13))
+    x[0, 0] = 50.0  # an outlier the IQM ignores
+    assert sc.iqm(x) == pytest.approx(scipy.stats.trim_mean(x.ravel(), 0.25))
+    assert sc.iqm(x) == pytest.approx(metrics.aggregate_iqm(x))
+    assert sc.optimality_gap(x) == pytest.approx(np.mean(np.maximum(0, 1 - x)))
+
+
+def test_iqm_ci_matches_direct_rliable_call():
+    rng = np.random.default_rng(2)
+    d = {"a": rng.normal(size=(5, 9)), "b": rng.normal(1, 1, size=(3, 4))}
+    got = sc.iqm_ci(d, reps=300, seed=7)
+    for k, x in d.items():
+        np.random.seed(7)  # rliable 1.2.0 resamples with the global np.random
+        p, ci = rly.get_interval_estimates(
+            {k: x},
+            lambda s: np.array([metrics.aggregate_iqm(s)]),
+            reps=300,
+            random_state=np.random.RandomState(7),
+        )
+        assert got[k] == pytest.approx((p[k][0], ci[k][0, 0], ci[k][1, 0]))
+    both = sc.interval_estimates(d, reps=300, seed=7)
+    assert both["a"]["iqm"] == pytest.approx(got["a"])  # joint stats: same draws
+    one = sc.iqm_ci({"x": d["a"][:1]}, reps=50)["x"]
+    assert one[0] == one[1] == one[2]  # one seed: degenerate but defined
+
+
+def test_poi_matches_rliable_and_mann_whitney():
+    x = np.array([[1.0, 0.0], [2.0, 5.0], [3.0, 5.0]])
+    y = np.array([[2.0, 5.0], [0.0, 1.0]])
+    # task 0: 1>2 0, 1>0 1, 2=2 .5, 2>0 1, 3>2 1, 3>0 1 -> 4.5/6
+    # task 1: 0>5 0, 0>1 0, 5=5 .5, 5>1 1, 5=5 .5, 5>1 1 -> 3/6
+    assert sc.mann_whitney(x, y).tolist() == pytest.approx([4.5 / 6, 3 / 6])
+    assert sc.probability_of_improvement(x, y) == pytest.approx(7.5 / 12)
+    assert sc.probability_of_improvement(x, x) == 0.5
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(0.3, 1, size=(6, 5)), rng.normal(size=(4, 5))
+    got = sc.poi_ci({"ab": (a, b)}, reps=40, seed=5)["ab"]
+    np.random.seed(5)
+    p, ci = rly.get_interval_estimates(
+        {"ab": (a, b)},
+        metrics.probability_of_improvement,
+        reps=40,
+        random_state=np.random.RandomState(5),
+    )
+    assert got == pytest.approx((p["ab"], *np.ravel(ci["ab"])))
+    trunc = sc.poi_ci({"ab": (a, b)}, reps=40, seed=5, truncate=True)["ab"]
+    assert trunc[0] == pytest.approx(metrics.probability_of_improvement(a[:4], b))
+
+
+def test_aggregate_matrix_concat_and_seed_drop():
+    ten = np.arange(30.0).reshape(10, 3)
+    nine = np.ones((9, 2))
+    agg = sc.aggregate_matrix([ten, nine, np.zeros((0, 0))], drop_seed_index=8)
+    assert agg.shape == (9, 5) and 24.0 not in agg[:, 0] and np.all(agg[:, 3:] == 1)
+    assert sc.aggregate_matrix([ten, nine]).shape == (9, 5)  # cut to fewest runs
+    assert sc.seed_sort([3, 2102, 0, 99, 42]) == [0, 42, 2102, 3, 99]
