@@ -86,9 +86,10 @@ def twohot_encode(y: Array, bins: Array) -> Array:
     d_below = jnp.where(equal, 1.0, jnp.abs(bins[below] - y))
     d_above = jnp.where(equal, 1.0, jnp.abs(bins[above] - y))
     total = d_below + d_above
-    return jax.nn.one_hot(below, n) * (d_above / total)[..., None] + jax.nn.one_hot(
-        above, n
-    ) * (d_below / total)[..., None]
+    return (
+        jax.nn.one_hot(below, n) * (d_above / total)[..., None]
+        + jax.nn.one_hot(above, n) * (d_below / total)[..., None]
+    )
 
 
 def twohot_log_prob(logits: Array, target: Array, bins: Array) -> Array:

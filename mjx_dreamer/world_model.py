@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
+import chex
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
@@ -100,7 +101,7 @@ class WorldModel(NamedTuple):
     decode: Callable  # (params, state, context) -> {key: mean prediction}
     observe: Callable  # (params, batch [B, T], key) -> post [B, T, ...]
     imagine: Callable  # (params, start [M], policy, context [M, C], horizon, key)
-    imagine_with_actions: Callable  # (params, start [B], actions [H, B, A], context, key)
+    imagine_with_actions: Callable  # (params, start [B], actions [H, B, A], c, key)
     loss: Callable  # (params, batch [B, T], key) -> (loss, (post [B, T], metrics))
 
 
@@ -115,9 +116,9 @@ def make_world_model(
     m, mode = cfg.model, cfg.mode
     dtype = jnp.bfloat16 if m.compute_dtype == "bfloat16" else jnp.float32
     bins = dists.twohot_bins(m.bins)
-    O, A, C = obs_size, action_size, context_dim
+    A, C = action_size, context_dim
     dummy_img = jnp.zeros((1, 64, 64, 3) if pixels else (1, 0), jnp.uint8)
-    dummy = (jnp.zeros((1, O)), dummy_img, jnp.zeros((1, C)))
+    dummy = (jnp.zeros((1, obs_size)), dummy_img, jnp.zeros((1, C)))
     shapes = decoder_targets(*dummy, mode, pixels)
     vec_keys = tuple((k, v.shape[-1]) for k, v in shapes.items() if k != "image")
 
@@ -189,15 +190,18 @@ def make_world_model(
 
     def posterior(params, batch: Transition, key):
         """-> (post, prior) time-major [T, B, ...]."""
+        B, T = batch.is_first.shape
+        chex.assert_shape([batch.obs], (B, T, obs_size))
+        chex.assert_shape([batch.action], (B, T, A))
+        chex.assert_shape([batch.context], (B, T, C))
+        chex.assert_shape([batch.reward, batch.is_terminal], (B, T))
         emb = embed(params, batch.obs, batch.image, batch.context)
         # WM step t consumes a_{t-1}: shift right, zero in front (method.md 2).
         prev_action = jnp.concatenate(
             [jnp.zeros_like(batch.action[:, :1]), batch.action[:, :-1]], 1
         )
         xs = (emb, prev_action, batch.is_first, batch.context)
-        return rssm_lib.observe(
-            rssm, params["rssm"], *map(_time_major, xs), key=key
-        )
+        return rssm_lib.observe(rssm, params["rssm"], *map(_time_major, xs), key=key)
 
     def observe(params, batch: Transition, key) -> RSSMState:
         post, _ = posterior(params, batch, key)

@@ -1,0 +1,205 @@
+"""The DreamerV3 / cRSSM agent: state pytree and a record of pure init/act/update functions.
+
+One ``update`` = world-model step -> imagine from sg(post) with the updated world model ->
+actor step -> critic step on the same trajectory -> slow-critic EMA (method.md 11).
+Everything is vmappable over a leading agent axis: cfg and sizes are closure constants.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from mjx_dreamer import dists
+from mjx_dreamer.behavior import Behavior, make_behavior
+from mjx_dreamer.config import Config
+from mjx_dreamer.replay import Transition
+from mjx_dreamer.rssm import RSSMState
+from mjx_dreamer.world_model import WorldModel, make_world_model
+
+Array = jax.Array
+Params = Any
+sg = jax.lax.stop_gradient
+
+
+@struct.dataclass
+class AgentState:
+    """All learned state of one agent."""
+
+    wm: Params  # {"encoder", "rssm", "decoder", "reward", "cont"}
+    actor: Params
+    critic: Params
+    slow_critic: Params
+    wm_opt: optax.OptState
+    actor_opt: optax.OptState
+    critic_opt: optax.OptState
+    retnorm_lo: Array  # [] f32 EMA of P5 of the lambda-returns
+    retnorm_hi: Array  # [] f32 EMA of P95
+    updates: Array  # [] i32 number of updates done
+
+
+class PolicyCarry(NamedTuple):
+    """Acting state per env."""
+
+    latent: RSSMState  # [N, ...] last posterior
+    prev_action: Array  # [N, A]
+
+
+class Agent(NamedTuple):
+    """Record of pure agent functions (plus the world model and behaviour records)."""
+
+    init: Callable  # (key) -> AgentState
+    initial_carry: Callable  # (state, n) -> PolicyCarry
+    act: Callable  # (state, carry, obs, image, context, is_first, key, deterministic)
+    random_action: Callable  # (key, n) -> [n, A]
+    update: Callable  # (state, batch [B, T], key) -> (state, metrics)
+    wm: WorldModel
+    behavior: Behavior
+
+
+def _global_norm(tree: Any) -> Array:
+    """sqrt of the sum of squares of every leaf (for the grad-norm metrics)."""
+    return jnp.sqrt(sum(jnp.sum(jnp.square(x)) for x in jax.tree.leaves(tree)))
+
+
+def _optimizer(lr: float, eps: float, clip: float) -> optax.GradientTransformation:
+    """Global-norm clip, then plain Adam (eps outside the sqrt), no schedule."""
+    return optax.chain(optax.clip_by_global_norm(clip), optax.adam(lr, eps=eps))
+
+
+def make_agent(
+    cfg: Config,
+    obs_size: int,
+    action_size: int,
+    discrete: bool,
+    pixels: bool,
+    context_dim: int,
+) -> Agent:
+    """Build the agent for ``cfg.mode`` and these (static) env sizes."""
+    m = cfg.model
+    A, C = action_size, context_dim
+    wm = make_world_model(cfg, obs_size, action_size, pixels, context_dim)
+    feat_dim = m.deter + m.stoch * m.classes + (C if cfg.mode == "crssm" else 0)
+    beh = make_behavior(cfg, wm, action_size, discrete, feat_dim)
+    wm_tx = _optimizer(m.model_lr, m.model_eps, m.model_clip)
+    actor_tx = _optimizer(m.actor_lr, m.actor_eps, m.actor_clip)
+    critic_tx = _optimizer(m.critic_lr, m.critic_eps, m.critic_clip)
+
+    def init(key: Array) -> AgentState:
+        """Fresh params and optimiser states; the slow critic starts as a copy."""
+        k_wm, k_actor, k_critic = jax.random.split(key, 3)
+        wm_params = wm.init(k_wm)
+        actor = beh.init_actor(k_actor)
+        critic = beh.init_critic(k_critic)
+        return AgentState(
+            wm=wm_params,
+            actor=actor,
+            critic=critic,
+            slow_critic=jax.tree.map(jnp.copy, critic),
+            wm_opt=wm_tx.init(wm_params),
+            actor_opt=actor_tx.init(actor),
+            critic_opt=critic_tx.init(critic),
+            retnorm_lo=jnp.zeros((), jnp.float32),
+            retnorm_hi=jnp.zeros((), jnp.float32),
+            updates=jnp.zeros((), jnp.int32),
+        )
+
+    def initial_carry(state: AgentState, n: int) -> PolicyCarry:
+        """Learned initial latent [n, ...] and a zero previous action [n, A]."""
+        return PolicyCarry(wm.initial(state.wm, n), jnp.zeros((n, A), jnp.float32))
+
+    def act(
+        state: AgentState,
+        carry: PolicyCarry,
+        obs: Array,
+        image: Array,
+        context: Array,
+        is_first: Array,
+        key: Array,
+        deterministic: bool = False,
+    ) -> tuple[PolicyCarry, Array]:
+        """Embed o_t [N, O], posterior step (reset on is_first [N]), sample a_t [N, A]."""
+        N = is_first.shape[0]
+        chex.assert_shape([obs], (N, obs_size))
+        chex.assert_shape([context], (N, C))
+        chex.assert_shape([carry.prev_action], (N, A))
+        k_obs, k_act = jax.random.split(key)
+        embed = wm.embed(state.wm, obs, image, context)
+        latent, _ = wm.obs_step(
+            state.wm, carry.latent, carry.prev_action, embed, is_first, context, k_obs
+        )
+        latent = jax.tree.map(sg, latent)
+        dist = beh.policy(state.actor, wm.features(latent, context))
+        if deterministic:
+            action = dists.action_mode(dist)
+        elif discrete:  # exact one-hot for the env and replay
+            action = dists.onehot_sample(k_act, dist.logits)
+        else:
+            action = dists.action_sample(dist, k_act)
+        return PolicyCarry(latent, action), action
+
+    def random_action(key: Array, n: int) -> Array:
+        """Uniform one-hot [n, A] or U(-1, 1)^A (the prefill policy)."""
+        if discrete:
+            idx = jax.random.randint(key, (n,), 0, A)
+            return jax.nn.one_hot(idx, A, dtype=jnp.float32)
+        return jax.random.uniform(key, (n, A), jnp.float32, -1.0, 1.0)
+
+    def update(
+        state: AgentState, batch: Transition, key: Array
+    ) -> tuple[AgentState, dict[str, Array]]:
+        """One training update on a [B, T] window batch -> (state, scalar metrics)."""
+        k_wm, k_imag = jax.random.split(key)
+        wm_grad = jax.value_and_grad(wm.loss, has_aux=True)
+        (_, (post, metrics)), grads = wm_grad(state.wm, batch, k_wm)
+        metrics["wm/grad_norm"] = _global_norm(grads)
+        upd, wm_opt = wm_tx.update(grads, state.wm_opt, state.wm)
+        wm_params = optax.apply_updates(state.wm, upd)
+
+        # Imagination starts: every posterior state of the batch, M = B * T.
+        flat = lambda x: sg(x).reshape((-1,) + x.shape[2:])
+        start = jax.tree.map(flat, post)
+        context = flat(batch.context)
+        n0 = 1.0 - flat(batch.is_terminal).astype(jnp.float32)
+
+        actor_grad = jax.value_and_grad(beh.actor_loss, has_aux=True)
+        args = (start, context, n0, state.retnorm_lo, state.retnorm_hi, k_imag)
+        (_, (traj, ret, lo, hi, a_metrics)), grads = actor_grad(
+            state.actor, wm_params, state.critic, *args
+        )
+        a_metrics["actor/grad_norm"] = _global_norm(grads)
+        upd, actor_opt = actor_tx.update(grads, state.actor_opt, state.actor)
+        actor = optax.apply_updates(state.actor, upd)
+
+        critic_grad = jax.value_and_grad(beh.critic_loss, has_aux=True)
+        (_, c_metrics), grads = critic_grad(state.critic, state.slow_critic, traj, ret)
+        c_metrics["critic/grad_norm"] = _global_norm(grads)
+        upd, critic_opt = critic_tx.update(grads, state.critic_opt, state.critic)
+        critic = optax.apply_updates(state.critic, upd)
+
+        # Slow critic: the first update copies, afterwards an EMA with fraction 0.02.
+        mix = jnp.where(state.updates == 0, 1.0, m.slow_critic_fraction)
+        slow = jax.tree.map(
+            lambda s, d: mix * s + (1.0 - mix) * d, critic, state.slow_critic
+        )
+        new_state = AgentState(
+            wm=wm_params,
+            actor=actor,
+            critic=critic,
+            slow_critic=slow,
+            wm_opt=wm_opt,
+            actor_opt=actor_opt,
+            critic_opt=critic_opt,
+            retnorm_lo=lo,
+            retnorm_hi=hi,
+            updates=state.updates + 1,
+        )
+        return new_state, {**metrics, **a_metrics, **c_metrics}
+
+    return Agent(init, initial_carry, act, random_action, update, wm, beh)

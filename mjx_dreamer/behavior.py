@@ -1,0 +1,199 @@
+"""Actor-critic in imagination: actor, twohot critic, lambda-returns, return normalisation.
+
+Follows method.md section 6 (DreamerV3-2023 ``ImagActorCritic`` + ``VFunction``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import chex
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from mjx_dreamer import dists
+from mjx_dreamer.config import Config
+from mjx_dreamer.nets import MLP, Linear
+from mjx_dreamer.rssm import RSSMState
+from mjx_dreamer.world_model import Head, WorldModel
+
+Array = jax.Array
+Params = Any
+sg = jax.lax.stop_gradient
+
+
+class Actor(nn.Module):
+    """[..., F] -> raw action params: logits [..., A] or (mu, sigma) raw [..., 2A]."""
+
+    layers: int
+    units: int
+    action_size: int
+    discrete: bool
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, feat: Array) -> Array:
+        h = MLP(self.layers, self.units, self.dtype)(feat)
+        out = self.action_size if self.discrete else 2 * self.action_size
+        return Linear(out, 1.0, self.dtype)(h)
+
+
+class ImagTraj(NamedTuple):
+    """One imagined rollout from M starts (time-major)."""
+
+    state: RSSMState  # [H+1, M, ...]
+    action: Array  # [H+1, M, A] a_k sampled at s_k
+    reward: Array  # [H+1, M] r_k (index 0 is not used)
+    cont: Array  # [H+1, M] n_0 = 1 - is_terminal(start), n_k = mode(cont head)
+    weight: Array  # [H+1, M] cumprod(gamma n) / gamma
+    value: Array  # [H+1, M] fast-critic mean
+    context: Array  # [H+1, M, C] the start row's context, constant along the rollout
+
+
+def lambda_return(
+    reward: Array, cont: Array, value: Array, gamma: float, lam: float
+) -> Array:
+    """R_H = v_H, R_k = r_{k+1} + gamma n_{k+1} ((1-lam) v_{k+1} + lam R_{k+1}) -> [H, M].
+
+    Inputs are [H+1, M]; reward[0] and cont[0] are not used.
+    """
+    disc = gamma * cont[1:]
+    interm = reward[1:] + disc * (1.0 - lam) * value[1:]
+
+    def step(ret_next, xs):
+        inter, d = xs
+        ret = inter + d * lam * ret_next
+        return ret, ret
+
+    _, ret = jax.lax.scan(step, value[-1], (interm, disc), reverse=True)
+    return ret
+
+
+def return_weights(cont: Array, gamma: float) -> Array:
+    """w_k = prod_{j<=k} (gamma n_j) / gamma of [H+1, M], so w_0 = n_0."""
+    return jnp.cumprod(gamma * cont, 0) / gamma
+
+
+def retnorm_update(
+    lo: Array, hi: Array, ret: Array, decay: float, perc_lo: float, perc_hi: float
+) -> tuple[Array, Array]:
+    """EMA of the P5/P95 return percentiles (from 0, no bias correction) -> (lo, hi)."""
+    ret = sg(ret).reshape(-1)
+    new_lo = decay * lo + (1.0 - decay) * jnp.percentile(ret, perc_lo)
+    new_hi = decay * hi + (1.0 - decay) * jnp.percentile(ret, perc_hi)
+    return new_lo, new_hi
+
+
+def retnorm_scale(lo: Array, hi: Array, limit: float) -> Array:
+    """S = max(limit, hi - lo)."""
+    return jnp.maximum(limit, hi - lo)
+
+
+class Behavior(NamedTuple):
+    """Record of pure actor-critic functions."""
+
+    init_actor: Callable  # (key) -> actor params
+    init_critic: Callable  # (key) -> critic params
+    policy: Callable  # (actor params, feat [..., F]) -> ActionDist
+    value: Callable  # (critic params, feat [..., F]) -> mean value [...]
+    actor_loss: Callable  # (actor, wm, critic, start [M], context, n0, lo, hi, key)
+    critic_loss: Callable  # (critic, slow critic, traj, ret [H, M]) -> (loss, metrics)
+
+
+def make_behavior(
+    cfg: Config, wm: WorldModel, action_size: int, discrete: bool, feat_dim: int
+) -> Behavior:
+    """Build actor and critic for ``cfg`` (static sizes and constants)."""
+    m = cfg.model
+    dtype = jnp.bfloat16 if m.compute_dtype == "bfloat16" else jnp.float32
+    bins = dists.twohot_bins(m.bins)
+    gamma, lam, H = m.discount, m.lam, m.horizon
+    actor = Actor(m.head_layers, m.head_units, action_size, discrete, dtype)
+    critic = Head(m.head_layers, m.head_units, m.bins, 0.0, dtype)
+    dummy = jnp.zeros((1, feat_dim))
+
+    def policy(params, feat: Array) -> dists.ActionDist:
+        raw = actor.apply({"params": params}, feat)
+        if discrete:
+            return dists.discrete_dist(raw, m.unimix)
+        return dists.normal_dist(raw, m.actor_min_std, m.actor_max_std)
+
+    def value(params, feat: Array) -> Array:
+        return dists.twohot_mean(critic.apply({"params": params}, feat), bins)
+
+    def imagine(actor_params, wm_params, critic_params, start, context, n0, key):
+        """Roll H steps from start [M] with pi(sg s_k) -> ImagTraj [H+1, M]."""
+        ctx = jnp.broadcast_to(context, (H + 1,) + context.shape)
+
+        def act(state, k):
+            feat = sg(wm.features(state, context))  # the action keeps its gradient
+            return dists.action_sample(policy(actor_params, feat), k)
+
+        states, actions = wm.imagine(wm_params, start, act, context, H, key)
+        reward = wm.reward(wm_params, states, ctx)
+        cont = wm.cont(wm_params, states, ctx).at[0].set(n0)
+        weight = return_weights(cont, gamma)
+        val = value(critic_params, wm.features(states, ctx))
+        return ImagTraj(states, actions, reward, cont, weight, val, ctx)
+
+    def actor_loss(
+        actor_params, wm_params, critic_params, start, context, n0, lo, hi, key
+    ):
+        """Imagine, then REINFORCE (discrete) or dynamics backprop (continuous) loss."""
+        chex.assert_rank([start.deter, context], 2)
+        chex.assert_shape(n0, start.deter.shape[:1])
+        # REINFORCE needs no gradient through the rollout: cut it at the params.
+        roll_params = sg(actor_params) if discrete else actor_params
+        traj = imagine(roll_params, wm_params, critic_params, start, context, n0, key)
+        ret = lambda_return(traj.reward, traj.cont, traj.value, gamma, lam)
+        lo, hi = retnorm_update(
+            lo, hi, ret, m.retnorm_decay, m.retnorm_lo, m.retnorm_hi
+        )
+        scale = retnorm_scale(lo, hi, m.retnorm_limit)
+        adv = (ret - traj.value[:-1]) / scale  # offsets cancel: (R - lo)/S - (v - lo)/S
+        feat = sg(wm.features(traj.state, traj.context))[:-1]
+        dist = policy(actor_params, feat)
+        if discrete:
+            logpi = dists.action_log_prob(dist, sg(traj.action[:-1]))
+            pg = -logpi * sg(adv)
+        else:
+            pg = -adv
+        ent = dists.action_entropy(dist)
+        loss = (sg(traj.weight[:-1]) * (pg - m.actor_entropy * ent)).mean()
+        metrics = {
+            "actor/loss": loss,
+            "actor/ent": ent.mean(),
+            "ret/lo": lo,
+            "ret/hi": hi,
+            "ret/scale": scale,
+            "ret/mean": ret.mean(),
+            "adv/mean": adv.mean(),
+            "adv/std": adv.std(),
+            "imag/reward": traj.reward[1:].mean(),
+            "imag/cont": traj.cont[1:].mean(),
+            "imag/weight": traj.weight.mean(),
+            "value/mean": traj.value.mean(),
+        }
+        if not discrete:
+            metrics["actor/std"] = dist.std.mean()
+        return loss, (jax.tree.map(sg, traj), sg(ret), lo, hi, metrics)
+
+    def critic_loss(critic_params, slow_params, traj: ImagTraj, ret: Array):
+        """-log p(sg R) - reg log p(sg slow mean), weighted by sg(w), over k < H."""
+        feat = sg(wm.features(traj.state, traj.context))[:-1]
+        logits = critic.apply({"params": critic_params}, feat)
+        slow = dists.twohot_mean(critic.apply({"params": slow_params}, feat), bins)
+        loss = -dists.twohot_log_prob(logits, sg(ret), bins)
+        loss -= m.slow_critic_reg * dists.twohot_log_prob(logits, sg(slow), bins)
+        loss = (loss * sg(traj.weight[:-1])).mean()
+        return loss, {"critic/loss": loss, "critic/slow_mean": slow.mean()}
+
+    def init_actor(key):
+        return actor.init(key, dummy)["params"]
+
+    def init_critic(key):
+        return critic.init(key, dummy)["params"]
+
+    return Behavior(init_actor, init_critic, policy, value, actor_loss, critic_loss)

@@ -1,0 +1,324 @@
+"""World model, RSSM, context modes and the full agent update on the debug preset (CPU).
+
+Agents and jitted functions are cached per (mode, action space, pixels) so that each
+distinct program compiles once for the whole module.
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from mjx_dreamer.agent import make_agent
+from mjx_dreamer.config import parse
+from mjx_dreamer.replay import Transition
+
+C = 2
+SIZES = {"discrete": (4, 2), "continuous": (24, 6)}  # cartpole-like, walker-like
+
+
+@functools.cache
+def build(mode: str, space: str = "discrete", pixels: bool = False):
+    """-> (cfg, agent, jitted update, jitted act) for model=debug.
+
+    For pixels ``agent.init`` is replaced by its jitted version: eager flax init of
+    the conv stacks takes about 30 s on the CPU (vector models init faster eagerly).
+    """
+    cfg = parse(["model=debug", f"mode={mode}"])
+    n_obs, A = SIZES[space]
+    agent = make_agent(cfg, n_obs, A, space == "discrete", pixels, C)
+    if pixels:
+        agent = agent._replace(init=jax.jit(agent.init))
+    return cfg, agent, jax.jit(agent.update), jax.jit(agent.act)
+
+
+def random_batch(key, cfg, space="discrete", pixels=False, B=None, T=None):
+    """A [B, T] window with episodes, terminals and a per-episode context."""
+    n_obs, A = SIZES[space]
+    B, T = B or cfg.train.batch, T or cfg.train.length
+    ks = jax.random.split(key, 6)
+    if space == "discrete":
+        action = jax.nn.one_hot(jax.random.randint(ks[0], (B, T), 0, A), A)
+    else:
+        action = jax.random.normal(ks[0], (B, T, A))
+    shape = (B, T, 64, 64, 3) if pixels else (B, T, 0)
+    image = jax.random.randint(ks[1], shape, 0, 256).astype(jnp.uint8)
+    is_first = jnp.zeros((B, T), bool).at[:, 0].set(True).at[:, T // 2].set(True)
+    return Transition(
+        obs=jax.random.normal(ks[2], (B, T, n_obs)),
+        image=image,
+        action=action,
+        reward=jax.random.normal(ks[3], (B, T)),
+        is_first=is_first,
+        is_last=jnp.roll(is_first, -1, axis=1),
+        is_terminal=jax.random.bernoulli(ks[4], 0.1, (B, T)),
+        context=jax.random.uniform(ks[5], (B, 1, C), minval=-1, maxval=1)
+        * jnp.ones((1, T, 1)),
+    )
+
+
+def perturbed(state, key, scale=0.3):
+    """Noise on every parameter, so zero-initialised heads (reward, critic) are live."""
+    leaves, tree = jax.tree.flatten((state.wm, state.actor, state.critic))
+    keys = jax.random.split(key, len(leaves))
+    leaves = [
+        x + scale * jax.random.normal(k, x.shape)
+        for x, k in zip(leaves, keys, strict=True)
+    ]
+    wm, actor, critic = jax.tree.unflatten(tree, leaves)
+    return state.replace(wm=wm, actor=actor, critic=critic)
+
+
+def assert_trees_close(a, b, atol):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_allclose(x, y, atol=atol, rtol=atol)
+
+
+def test_wm_loss_decreases_and_concat_reconstructs_context():
+    cfg, agent, _, _ = build("concat")
+    wm = agent.wm
+    batch = random_batch(jax.random.PRNGKey(0), cfg)
+    tx = optax.chain(optax.clip_by_global_norm(1000.0), optax.adam(1e-4, eps=1e-8))
+
+    @jax.jit
+    def train(params, key):
+        def step(carry, k):
+            p, opt = carry
+            grads, (_, metrics) = jax.grad(wm.loss, has_aux=True)(p, batch, k)
+            upd, opt = tx.update(grads, opt, p)
+            return (optax.apply_updates(p, upd), opt), metrics
+
+        keys = jax.random.split(key, 80)
+        _, metrics = jax.lax.scan(step, (params, tx.init(params)), keys)
+        return metrics
+
+    params = agent.init(jax.random.PRNGKey(1)).wm
+    m = jax.tree.map(np.asarray, train(params, jax.random.PRNGKey(2)))
+    first = {k: v[:5].mean() for k, v in m.items()}
+    last = {k: v[-5:].mean() for k, v in m.items()}
+    assert all(np.isfinite(v).all() for v in m.values())
+    assert last["wm/loss"] < 0.85 * first["wm/loss"]
+    for k in ("obs", "reward", "cont", "dyn"):
+        assert last[f"wm/loss_{k}"] < first[f"wm/loss_{k}"], k
+    # concat: the decoder has a trained context output.
+    assert last["wm/loss_context"] < 0.7 * first["wm/loss_context"]
+    post = wm.observe(params, batch, jax.random.PRNGKey(3))
+    preds = wm.decode(params, post, batch.context)
+    assert preds["obs"].shape == batch.obs.shape
+    assert preds["context"].shape == batch.context.shape
+
+
+def test_observe_scan_equals_obs_step_loop():
+    cfg, agent, _, _ = build("crssm")
+    wm = agent.wm
+    params = perturbed(agent.init(jax.random.PRNGKey(0)), jax.random.PRNGKey(1)).wm
+    batch = random_batch(jax.random.PRNGKey(2), cfg)
+    B, T = batch.is_first.shape
+    key = jax.random.PRNGKey(3)
+    post = jax.jit(wm.observe)(params, batch, key)
+    assert post.deter.shape == (B, T, cfg.model.deter)
+    assert post.stoch.shape == (B, T, cfg.model.stoch, cfg.model.classes)
+    embed = wm.embed(params, batch.obs, batch.image, batch.context)
+    prev_action = jnp.concatenate([0 * batch.action[:, :1], batch.action[:, :-1]], 1)
+    obs_step = jax.jit(wm.obs_step)
+    latent, keys = wm.initial(params, B), jax.random.split(key, T)
+    for t in range(T):
+        xs = (prev_action[:, t], embed[:, t], batch.is_first[:, t], batch.context[:, t])
+        latent, _ = obs_step(params, latent, *xs, keys[t])
+        assert_trees_close(latent, jax.tree.map(lambda x, t=t: x[:, t], post), 1e-5)
+
+
+def test_is_first_resets_to_learned_initial_state():
+    cfg, agent, _, _ = build("crssm")
+    wm, m = agent.wm, cfg.model
+    params = perturbed(agent.init(jax.random.PRNGKey(0)), jax.random.PRNGKey(1)).wm
+    B, (n_obs, A) = 3, SIZES["discrete"]
+    init = wm.initial(params, B)
+    w0 = params["rssm"]["initial"]
+    np.testing.assert_allclose(
+        init.deter, np.tanh(np.broadcast_to(w0, (B, m.deter))), rtol=1e-6
+    )
+    np.testing.assert_allclose(init.stoch.sum(-1), 1.0)
+    np.testing.assert_allclose(init.logit, 0.0)
+    ks = jax.random.split(jax.random.PRNGKey(2), 6)
+    prev = init._replace(
+        deter=jax.random.normal(ks[0], init.deter.shape),
+        stoch=jax.nn.one_hot(
+            jax.random.randint(ks[1], (B, m.stoch), 0, m.classes), m.classes
+        ),
+    )
+    action = jax.random.normal(ks[2], (B, A))
+    ctx = jax.random.normal(ks[3], (B, C))
+    embed = wm.embed(
+        params, jax.random.normal(ks[4], (B, n_obs)), jnp.zeros((B, 0)), ctx
+    )
+    ones, zeros = jnp.ones((B,), bool), jnp.zeros((B,), bool)
+    reset = wm.obs_step(params, prev, action, embed, ones, ctx, ks[5])
+    fresh = wm.obs_step(params, init, 0 * action, embed, zeros, ctx, ks[5])
+    assert_trees_close(reset, fresh, 1e-6)
+    kept = wm.obs_step(params, prev, action, embed, zeros, ctx, ks[5])
+    assert np.abs(np.asarray(kept[0].deter - reset[0].deter)).max() > 1e-3
+
+
+def _context_outputs(agent, state, context, key):
+    """Outputs of every network for a fixed latent under one context [B, C]."""
+    wm, beh = agent.wm, agent.behavior
+    B, (n_obs, A) = context.shape[0], SIZES["discrete"]
+    ks = jax.random.split(key, 4)
+    latent = wm.initial(state.wm, B)
+    latent = latent._replace(deter=jax.random.normal(ks[0], latent.deter.shape))
+    action = jax.nn.one_hot(jax.random.randint(ks[1], (B,), 0, A), A)
+    prior = wm.img_step(state.wm, latent, action, context, ks[2])
+    feat = wm.features(prior, context)
+    obs = jax.random.normal(ks[3], (B, n_obs))
+    return {
+        "prior": prior,
+        "decoder": wm.decode(state.wm, prior, context),
+        "reward": wm.reward(state.wm, prior, context),
+        "cont_logit": agent.wm.cont(state.wm, prior, context),
+        "actor": beh.policy(state.actor, feat).logits,
+        "critic": beh.value(state.critic, feat),
+        "encoder": wm.embed(state.wm, obs, jnp.zeros((B, 0)), context),
+    }
+
+
+@pytest.mark.parametrize("mode", ["default", "hidden", "concat", "crssm"])
+def test_which_networks_read_the_context(mode):
+    _, agent, _, _ = build(mode)
+    state = perturbed(agent.init(jax.random.PRNGKey(0)), jax.random.PRNGKey(1))
+    key = jax.random.PRNGKey(2)
+    c1 = jnp.array([[-1.0, 0.5], [0.3, 1.0]])
+    out1 = _context_outputs(agent, state, c1, key)
+    out2 = _context_outputs(agent, state, -2.0 * c1 + 0.5, key)
+    reads = {
+        "default": set(),
+        "hidden": set(),
+        "concat": {"encoder", "decoder"},  # decoder: its extra context output only
+        "crssm": {"prior", "decoder", "reward", "actor", "critic"},
+    }[mode]
+    for name in out1:
+        if name == "decoder" and mode == "concat":
+            out1[name].pop("context"), out2[name].pop("context")
+            name_reads = False
+        else:
+            name_reads = name in reads
+        diff = max(
+            float(np.abs(np.asarray(a) - np.asarray(b)).max())
+            for a, b in zip(
+                jax.tree.leaves(out1[name]), jax.tree.leaves(out2[name]), strict=True
+            )
+        )
+        if name_reads:
+            assert diff > 1e-4, (mode, name)
+        else:
+            assert diff == 0.0, (mode, name, diff)
+
+
+CASES = [
+    ("crssm", "discrete", False),
+    ("hidden", "continuous", False),
+    ("concat", "discrete", True),
+]
+
+
+@pytest.mark.parametrize("mode,space,pixels", CASES)
+def test_update_runs(mode, space, pixels):
+    cfg, agent, update, _ = build(mode, space, pixels)
+    small = dict(B=2, T=8) if pixels else {}
+    batch = random_batch(jax.random.PRNGKey(0), cfg, space, pixels, **small)
+    state0 = agent.init(jax.random.PRNGKey(1))
+    state1, m1 = update(state0, batch, jax.random.PRNGKey(2))
+    state2, m2 = update(state1, batch, jax.random.PRNGKey(3))
+    assert int(state2.updates) == 2
+    rec = "image" if pixels else "obs"
+    for k in (
+        f"wm/loss_{rec}",
+        "wm/loss",
+        "wm/loss_dyn",
+        "wm/loss_rep",
+        "wm/loss_reward",
+        "wm/loss_cont",
+        "actor/loss",
+        "actor/ent",
+        "critic/loss",
+        "ret/lo",
+        "ret/hi",
+    ):
+        assert k in m2, k
+    if mode == "concat":
+        assert "wm/loss_context" in m2
+    for metrics in (m1, m2):
+        assert all(np.isfinite(float(v)) for v in metrics.values()), metrics
+        assert all(np.shape(v) == () for v in metrics.values())
+    for name in ("wm", "actor", "critic"):
+        a, b = getattr(state0, name), getattr(state1, name)
+        assert any(
+            np.abs(np.asarray(x - y)).max() > 0
+            for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
+        ), name
+    # The first update copies the critic into the slow critic; later ones mix 2%.
+    assert_trees_close(state1.slow_critic, state1.critic, 0.0)
+    mix = jax.tree.map(
+        lambda s, d: 0.02 * s + 0.98 * d, state2.critic, state1.slow_critic
+    )
+    assert_trees_close(state2.slow_critic, mix, 1e-6)
+
+
+@pytest.mark.parametrize("space", ["discrete", "continuous"])
+def test_act(space):
+    mode = "crssm" if space == "discrete" else "hidden"
+    cfg, agent, _, _ = build(mode, space)
+    n_obs, A = SIZES[space]
+    act = jax.jit(agent.act, static_argnames="deterministic")
+    state = agent.init(jax.random.PRNGKey(0))
+    N = 5
+    carry = agent.initial_carry(state, N)
+    assert carry.prev_action.shape == (N, A)
+    obs, ctx = jax.random.normal(jax.random.PRNGKey(1), (N, n_obs)), jnp.zeros((N, C))
+    first = jnp.ones((N,), bool)
+    for det in (False, True):
+        carry2, action = act(
+            state,
+            carry,
+            obs,
+            jnp.zeros((N, 0), jnp.uint8),
+            ctx,
+            first,
+            jax.random.PRNGKey(2),
+            deterministic=det,
+        )
+        assert action.shape == (N, A)
+        np.testing.assert_array_equal(carry2.prev_action, action)
+        assert carry2.latent.deter.shape == (N, cfg.model.deter)
+        if space == "discrete":
+            assert set(np.asarray(action).ravel()) <= {0.0, 1.0}
+            np.testing.assert_array_equal(np.asarray(action).sum(-1), 1.0)
+    rand = agent.random_action(jax.random.PRNGKey(3), N)
+    assert rand.shape == (N, A)
+    if space == "discrete":
+        np.testing.assert_array_equal(np.asarray(rand).sum(-1), 1.0)
+    else:
+        assert float(jnp.abs(rand).max()) <= 1.0
+
+
+def test_vmapped_update_matches_separate():
+    cfg, agent, update, _ = build("crssm")
+    keys = jax.random.split(jax.random.PRNGKey(7), 6)
+    states = [agent.init(k) for k in keys[:2]]
+    batches = [random_batch(k, cfg) for k in keys[2:4]]
+    separate = [
+        update(s, b, k) for s, b, k in zip(states, batches, keys[4:], strict=True)
+    ]
+    stack = lambda *xs: jnp.stack(xs)
+    vstate, vmetrics = jax.jit(jax.vmap(agent.update))(
+        jax.tree.map(stack, *states), jax.tree.map(stack, *batches), keys[4:]
+    )
+    for i, (s, metrics) in enumerate(separate):
+        assert_trees_close(jax.tree.map(lambda x, i=i: x[i], vstate), s, 1e-5)
+        for k, v in metrics.items():
+            np.testing.assert_allclose(
+                vmetrics[k][i], v, rtol=1e-5, atol=1e-6, err_msg=k
+            )
