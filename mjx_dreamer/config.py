@@ -73,6 +73,7 @@ class ModelConfig:
     critic_eps: float = 1e-5
     critic_clip: float = 100.0
     compute_dtype: Literal["float32", "bfloat16"] = "float32"
+    counterfactual_fraction: float = 0.0  # crssm: imagination starts in sampled contexts
 
     @property
     def discount(self) -> float:
@@ -89,7 +90,7 @@ class TrainConfig:
     batch: int = 16
     length: int = 64
     train_ratio: float = 512.0  # replayed steps per env step (DreamerV3)
-    replay_capacity: int = 1_000_000  # rows per agent (spread over its envs)
+    replay_capacity: int = 0  # rows per agent; 0 = the run budget (never evicts, as 1e6 FIFO)
     prefill: int = 1024  # windows in replay before learning starts
     chunk_iters: int = 250  # env iterations per jitted chunk
     checkpoint_every: int = 4  # chunks between checkpoints
@@ -111,6 +112,11 @@ class Config:
     @property
     def total_steps(self) -> int:
         return self.train.steps or ENV_BUDGET[self.env.name]
+
+    @property
+    def capacity(self) -> int:
+        """Replay rows per agent (over all its envs)."""
+        return self.train.replay_capacity or self.total_steps
 
     @property
     def ratio(self) -> Fraction:
@@ -154,19 +160,10 @@ PRESETS: dict[str, dict[str, object]] = {
             cnn_depth=8,
             horizon=5,
         ),
-        # CPU-sized but learning: the README's first command.
+        # CPU-sized but learning: the README's first command (minutes on 2 cores).
         "cpu": ModelConfig(
-            deter=128,
-            hidden=128,
-            stoch=16,
-            classes=16,
-            enc_layers=2,
-            enc_units=128,
-            dec_layers=2,
-            dec_units=128,
-            head_layers=2,
-            head_units=128,
-            cnn_depth=16,
+            deter=64, hidden=64, stoch=8, classes=8, enc_layers=2, enc_units=64,
+            dec_layers=2, dec_units=64, head_layers=2, head_units=64, cnn_depth=8,
         ),
     },
     "train": {
@@ -181,13 +178,8 @@ PRESETS: dict[str, dict[str, object]] = {
             steps=2_000,
         ),
         "cpu": TrainConfig(
-            batch=16,
-            length=32,
-            train_ratio=128.0,
-            replay_capacity=100_000,
-            prefill=256,
-            chunk_iters=250,
-            steps=20_000,
+            batch=8, length=32, train_ratio=64.0, prefill=256, chunk_iters=250,
+            steps=12_000,
         ),
     },
 }
@@ -329,15 +321,20 @@ def validate(cfg: Config) -> Config:
     if not cfg.seeds:
         raise ConfigError("seeds must name at least one seed")
     t = cfg.train
-    for name in ("batch", "length", "prefill", "chunk_iters", "replay_capacity"):
+    for name in ("batch", "length", "prefill", "chunk_iters"):
         if getattr(t, name) <= 0:
             raise ConfigError(f"train.{name} must be positive, got {getattr(t, name)}")
     if cfg.env.num_envs <= 0:
         raise ConfigError(f"env.num_envs must be positive, got {cfg.env.num_envs}")
     if t.train_ratio <= 0:
         raise ConfigError(f"train.train_ratio must be positive, got {t.train_ratio}")
-    if cfg.prefill_iters * cfg.env.num_envs > t.replay_capacity:
+    if t.replay_capacity < 0:
+        raise ConfigError(f"train.replay_capacity must be >= 0, got {t.replay_capacity}")
+    if cfg.prefill_iters * cfg.env.num_envs > cfg.capacity:
         raise ConfigError("train.replay_capacity is smaller than the prefill")
+    f = cfg.model.counterfactual_fraction
+    if not 0.0 <= f <= 1.0 or (f > 0.0 and cfg.mode != "crssm"):
+        raise ConfigError(f"model.counterfactual_fraction={f}: needs 0 <= f <= 1, and mode=crssm if > 0")
     return cfg
 
 

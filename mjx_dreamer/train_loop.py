@@ -92,7 +92,7 @@ def make_program(cfg: Config, env: Env) -> Program:
     )
     n = cfg.env.num_envs
     t = cfg.train
-    capacity = max(t.replay_capacity // n, t.length + 1)
+    capacity = max(-(-cfg.capacity // n), t.length + 1)
     step_all = jax.vmap(env.step)
     normalize = env.contexts.normalize
 

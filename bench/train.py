@@ -1,0 +1,121 @@
+"""Training throughput: updates/s and env steps/s for 1..G vmapped agents, and update FLOPs.
+
+    python bench/train.py --agents 1,10,40 [key=value ...]      # config overrides as train.py
+
+Prints a table and writes bench/results/train-<platform>-<date>.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import os
+import subprocess
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+import envs  # noqa: E402
+from mjx_dreamer import config as C  # noqa: E402
+from mjx_dreamer import replay as rb  # noqa: E402
+from mjx_dreamer.train_loop import iters_per_chunk, make_program, training_pools  # noqa: E402
+
+# Dense bf16 / fp32 peak of the cards we may get (for the fraction-of-peak column).
+PEAK_TFLOPS = {"H100": (989.0, 67.0), "H200": (989.0, 67.0)}
+
+
+def update_flops(program, runner, cfg) -> float | None:
+    """XLA's FLOP count of one agent update (one agent, batch B x T)."""
+    state = jax.tree.map(lambda x: x[0], runner.agent)
+    replay = jax.tree.map(lambda x: x[0], runner.replay)
+    batch = rb.sample(replay, jax.random.PRNGKey(0), cfg.train.batch, cfg.train.length)
+    lowered = jax.jit(program.agent.update).lower(state, batch, jax.random.PRNGKey(1))
+    cost = lowered.compile().cost_analysis()
+    if isinstance(cost, list):
+        cost = cost[0]
+    return float(cost.get("flops", 0.0)) if cost else None
+
+
+def measure(base: C.Config, agents: int, chunks: int) -> dict:
+    cfg = dataclasses.replace(base, seeds=tuple(range(agents)), progress=False)
+    env = envs.make(cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal)
+    program = make_program(cfg, env)
+    keys, pools = training_pools(cfg, env)
+    runner = program.prefill(program.init(keys, pools))[0]
+    t0 = time.time()
+    runner, m = program.train_chunk(runner)
+    jax.block_until_ready(m)
+    compile_s = time.time() - t0
+    t0 = time.time()
+    for _ in range(chunks):
+        runner, m = program.train_chunk(runner)
+    jax.block_until_ready(m)
+    dt = (time.time() - t0) / chunks
+    iters = iters_per_chunk(cfg)
+    q, p = cfg.block
+    updates = iters // q * p
+    flops = update_flops(program, runner, cfg) if agents == 1 else None
+    assert np.isfinite(np.asarray(m["wm/loss"])).all()
+    return {
+        "agents": agents,
+        "chunk_seconds": dt,
+        "first_chunk_seconds": compile_s,
+        "updates_per_s_per_agent": updates / dt,
+        "updates_per_s_total": updates * agents / dt,
+        "env_steps_per_s_total": iters * cfg.env.num_envs * agents / dt,
+        "update_flops": flops,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--agents", default="1,10,40")
+    ap.add_argument("--chunks", type=int, default=2)
+    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    ap.add_argument("overrides", nargs="*")
+    args = ap.parse_args()
+    base = C.parse(["train.chunk_iters=8", *args.overrides])
+    dev = jax.devices()[0]
+    rows = [measure(base, int(g), args.chunks) for g in args.agents.split(",")]
+    one = rows[0]
+    kind = dev.device_kind
+    peak = next((v for k, v in PEAK_TFLOPS.items() if k in kind), None)
+    print(f"device: {kind}  config: {' '.join(args.overrides) or 'paper'}")
+    print(f"{'agents':>6} {'upd/s/agent':>12} {'upd/s total':>12} {'env st/s':>10} "
+          f"{'chunk s':>8} {'wall x vs 1':>11}")
+    for r in rows:
+        r["wall_ratio_vs_1"] = r["chunk_seconds"] / one["chunk_seconds"]
+        print(f"{r['agents']:>6} {r['updates_per_s_per_agent']:>12.2f} "
+              f"{r['updates_per_s_total']:>12.2f} {r['env_steps_per_s_total']:>10.1f} "
+              f"{r['chunk_seconds']:>8.2f} {r['wall_ratio_vs_1']:>11.2f}")
+    if one["update_flops"]:
+        f = one["update_flops"]
+        achieved = f * one["updates_per_s_per_agent"]
+        print(f"one update: {f / 1e9:.1f} GFLOP; 1 agent reaches {achieved / 1e12:.3f} TFLOP/s")
+        for r in rows:
+            r["tflops"] = f * r["updates_per_s_total"] / 1e12
+            if peak:
+                r["fraction_of_fp32_peak"] = r["tflops"] / peak[1]
+                r["fraction_of_bf16_peak"] = r["tflops"] / peak[0]
+    commit = os.environ.get("GIT_COMMIT") or subprocess.run(
+        ["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+        cwd=os.path.dirname(__file__)).stdout.strip()
+    date = datetime.date.today().isoformat()
+    out = {"command": "python bench/train.py " + " ".join(sys.argv[1:]), "commit": commit,
+           "device": kind, "platform": dev.platform, "date": date,
+           "config": C.to_dict(base), "rows": rows}
+    os.makedirs(args.out, exist_ok=True)
+    path = os.path.join(args.out, f"train-{dev.platform}-{date}.json")
+    with open(path, "w") as f:
+        json.dump(out, f, indent=1)
+    print("wrote", path)
+
+
+if __name__ == "__main__":
+    main()
