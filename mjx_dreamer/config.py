@@ -164,6 +164,8 @@ PRESETS: dict[str, dict[str, object]] = {
         "cpu": ModelConfig(
             deter=64, hidden=64, stoch=8, classes=8, enc_layers=2, enc_units=64,
             dec_layers=2, dec_units=64, head_layers=2, head_units=64, cnn_depth=8,
+            # ~3k updates instead of the paper's 25k: larger steps so it learns in minutes.
+            model_lr=3e-4, actor_lr=1e-4, critic_lr=1e-4,
         ),
     },
     "train": {
