@@ -1,0 +1,96 @@
+"""Evaluation: reproducible, atomic eval.jsonl, clear errors on bad checkpoints."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mjx_dreamer import eval_run, io, trainer
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("eval") / "run"
+    cfg = trainer.resolve(["env=cartpole", "model=debug", "mode=crssm", "setting=single_1",
+                           "seeds=0,42", "train.chunk_iters=10", "steps=164",
+                           "progress=false", f"run_dir={d}"])
+    return trainer.train(cfg)
+
+
+def _rows(d):
+    return io.read_jsonl(os.path.join(d, eval_run.EVAL_FILE))
+
+
+def test_grid_eval_rows_and_reproducibility(run_dir):
+    info = eval_run.evaluate_run(run_dir, episodes=3, seed=7)
+    assert (info["agents"], info["contexts"]) == (2, 84)
+    rows = _rows(run_dir)
+    agents = [r for r in rows if r["policy"] == "sampled"]
+    random = [r for r in rows if r["policy"] == "random"]
+    assert len(agents) == 2 * 84 and len(random) == 2 * (84 + 20)
+    assert {r["seed"] for r in agents} == {0, 42}
+    assert sorted({r["context_index"] for r in agents}) == list(range(84))
+    for r in agents:
+        assert len(r["returns"]) == 3 and r["mode"] == "crssm" and r["setting"] == "single_1"
+        # CartPole: reward 1 per step, so the return equals the episode length.
+        assert r["returns"] == [float(x) for x in r["lengths"]]
+        assert 1 <= min(r["lengths"]) and max(r["lengths"]) <= 500
+    # A second evaluation with the same key replaces the file with identical numbers.
+    eval_run.evaluate_run(run_dir, episodes=3, seed=7)
+    assert _rows(run_dir) == rows
+    # A different key gives different episodes.
+    eval_run.evaluate_run(run_dir, episodes=3, seed=8)
+    assert _rows(run_dir) != rows
+
+
+def test_killed_evaluation_leaves_the_old_file_and_no_partial(run_dir, monkeypatch):
+    eval_run.evaluate_run(run_dir, episodes=2, random_baseline=False)
+    before = open(os.path.join(run_dir, eval_run.EVAL_FILE)).read()
+
+    def die(*a, **k):
+        raise KeyboardInterrupt  # as if killed while the new file was being moved in
+
+    monkeypatch.setattr(os, "replace", die)
+    with pytest.raises(KeyboardInterrupt):
+        eval_run.evaluate_run(run_dir, episodes=3, random_baseline=False)
+    monkeypatch.undo()
+    assert open(os.path.join(run_dir, eval_run.EVAL_FILE)).read() == before
+    assert not [f for f in os.listdir(run_dir) if f.startswith(".eval.jsonl")]
+
+
+def _eval_cli(*args):
+    return subprocess.run([sys.executable, "eval.py", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_missing_and_corrupt_checkpoints_are_one_line_errors(run_dir, tmp_path):
+    r = _eval_cli(str(tmp_path / "nope"))
+    assert r.returncode == 1 and "no config.json" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    import shutil
+
+    broken = tmp_path / "broken"
+    shutil.copytree(run_dir, broken)
+    with open(broken / io.CHECKPOINT, "wb") as f:
+        f.write(b"\x00garbage")
+    r = _eval_cli(str(broken), "episodes=1")
+    assert r.returncode == 1 and "corrupt checkpoint" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    os.remove(broken / io.CHECKPOINT)
+    r = _eval_cli(str(broken))
+    assert r.returncode == 1 and "no checkpoint" in r.stderr
+    r = _eval_cli(str(run_dir), "episdes=3")
+    assert r.returncode == 1 and "did you mean 'episodes'" in r.stderr
+
+
+def test_deterministic_policy_option(run_dir):
+    eval_run.evaluate_run(run_dir, episodes=2, deterministic=True, random_baseline=False)
+    rows = _rows(run_dir)
+    assert {r["policy"] for r in rows} == {"deterministic"}
+    assert all(np.isfinite(r["mean"]) for r in rows)
+    json.dumps(rows)
