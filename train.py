@@ -26,6 +26,12 @@ def main(argv: list[str]) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 1
     print(f"done: {run_dir}")
+    if cfg.evaluate:
+        from mjx_dreamer import eval_run
+
+        info = eval_run.evaluate_run(run_dir)
+        print(f"evaluated {info['agents']} agents x {info['contexts']} contexts "
+              f"x {info['episodes']} episodes in {info['seconds']:.1f} s -> {run_dir}/eval.jsonl")
     return 0
 
 

@@ -108,6 +108,7 @@ class Config:
     run_dir: str = ""
     resume: str = ""
     progress: bool = True
+    evaluate: bool = False  # evaluate on the 84-context grid (50 episodes) after training
 
     @property
     def total_steps(self) -> int:

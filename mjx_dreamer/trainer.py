@@ -52,7 +52,7 @@ def resolve(argv: list[str]) -> C.Config:
     with open(path) as f:
         base = C.from_dict(json.load(f))
     rest = [a for a in argv if not a.startswith("resume=")]
-    allowed = ("train.steps", "steps", "progress", "train.checkpoint_every")
+    allowed = ("train.steps", "steps", "progress", "train.checkpoint_every", "evaluate")
     for a in rest:
         if a.split("=", 1)[0] not in allowed:
             raise C.ConfigError(f"with resume= only {allowed} may change, not {a!r}")

@@ -94,3 +94,17 @@ def test_deterministic_policy_option(run_dir):
     assert {r["policy"] for r in rows} == {"deterministic"}
     assert all(np.isfinite(r["mean"]) for r in rows)
     json.dumps(rows)
+
+
+def test_expert_set_is_twenty_contexts_per_seed():
+    import envs
+    from mjx_dreamer import config as C
+    from mjx_dreamer.train_loop import agent_specs
+
+    cfg = C.parse(["env=walker", "mode=hidden", "setting=experts", "seeds=0,42,1337,13,71"])
+    space = envs.context_space("walker")
+    specs = agent_specs(cfg, space)
+    assert len(specs) == 100 and {s.setting for s in specs} == {"specific"}
+    contexts = {s.context for s in specs}
+    assert len(contexts) == 20 and (9.81, 1.0) in contexts and (17.64, 0.3) in contexts
+    assert [s.seed for s in specs[:20]] == [0] * 20
