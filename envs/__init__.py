@@ -2,6 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib as _contextlib
+import io as _io
+
+# mujoco.mjx prints "Failed to import warp" on machines without NVIDIA warp (we use
+# impl="jax" everywhere); keep it out of the CLI's output.
+with _contextlib.redirect_stdout(_io.StringIO()):
+    import mujoco.mjx  # noqa: F401
+
 NAMES = ("cartpole", "walker")
 
 
