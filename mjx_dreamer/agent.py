@@ -73,6 +73,19 @@ def _optimizer(lr: float, eps: float, clip: float) -> optax.GradientTransformati
     return optax.chain(optax.clip_by_global_norm(clip), optax.adam(lr, eps=eps))
 
 
+def counterfactual_contexts(
+    key: Array, context: Array, fraction: float
+) -> tuple[Array, Array]:
+    """Replace round(fraction M) random rows of context [M, C] -> (context, mask [M])."""
+    # Uniform per dim in the batch's [min, max]: a dim fixed by the setting stays fixed.
+    k_mask, k_ctx = jax.random.split(key)
+    M = context.shape[0]
+    lo, hi = context.min(0), context.max(0)
+    sampled = lo + (hi - lo) * jax.random.uniform(k_ctx, context.shape)
+    mask = jax.random.permutation(k_mask, M) < round(fraction * M)
+    return jnp.where(mask[:, None], sampled, context), mask
+
+
 def make_agent(
     cfg: Config,
     obs_size: int,
@@ -167,6 +180,13 @@ def make_agent(
         start = jax.tree.map(flat, post)
         context = flat(batch.context)
         n0 = 1.0 - flat(batch.is_terminal).astype(jnp.float32)
+        cf_metrics = {}
+        if m.counterfactual_fraction > 0.0:  # static: off draws no extra keys
+            k_cf = jax.random.fold_in(key, 1)
+            context, mask = counterfactual_contexts(
+                k_cf, context, m.counterfactual_fraction
+            )
+            cf_metrics["imag/counterfactual"] = mask.mean()
 
         actor_grad = jax.value_and_grad(beh.actor_loss, has_aux=True)
         args = (start, context, n0, state.retnorm_lo, state.retnorm_hi, k_imag)
@@ -200,6 +220,6 @@ def make_agent(
             retnorm_hi=hi,
             updates=state.updates + 1,
         )
-        return new_state, {**metrics, **a_metrics, **c_metrics}
+        return new_state, {**metrics, **a_metrics, **c_metrics, **cf_metrics}
 
     return Agent(init, initial_carry, act, random_action, update, wm, beh)

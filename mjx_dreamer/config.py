@@ -73,7 +73,9 @@ class ModelConfig:
     critic_eps: float = 1e-5
     critic_clip: float = 100.0
     compute_dtype: Literal["float32", "bfloat16"] = "float32"
-    counterfactual_fraction: float = 0.0  # crssm: imagination starts in sampled contexts
+    counterfactual_fraction: float = (
+        0.0  # crssm: imagination starts in sampled contexts
+    )
 
     @property
     def discount(self) -> float:
@@ -90,7 +92,9 @@ class TrainConfig:
     batch: int = 16
     length: int = 64
     train_ratio: float = 512.0  # replayed steps per env step (DreamerV3)
-    replay_capacity: int = 0  # rows per agent; 0 = the run budget (never evicts, as 1e6 FIFO)
+    replay_capacity: int = (
+        0  # rows per agent; 0 = the run budget (never evicts, as 1e6 FIFO)
+    )
     prefill: int = 1024  # windows in replay before learning starts
     chunk_iters: int = 250  # env iterations per jitted chunk
     checkpoint_every: int = 4  # chunks between checkpoints
@@ -108,7 +112,9 @@ class Config:
     run_dir: str = ""
     resume: str = ""
     progress: bool = True
-    evaluate: bool = False  # evaluate on the 84-context grid (50 episodes) after training
+    evaluate: bool = (
+        False  # evaluate on the 84-context grid (50 episodes) after training
+    )
 
     @property
     def total_steps(self) -> int:
@@ -138,7 +144,6 @@ class Config:
         return self.train.length - 1 + math.ceil(self.train.prefill / self.env.num_envs)
 
 
-
 PRESETS: dict[str, dict[str, object]] = {
     "env": {
         "cartpole": EnvConfig(name="cartpole"),
@@ -163,10 +168,21 @@ PRESETS: dict[str, dict[str, object]] = {
         ),
         # CPU-sized but learning: the README's first command (minutes on 2 cores).
         "cpu": ModelConfig(
-            deter=64, hidden=64, stoch=8, classes=8, enc_layers=2, enc_units=64,
-            dec_layers=2, dec_units=64, head_layers=2, head_units=64, cnn_depth=8,
+            deter=64,
+            hidden=64,
+            stoch=8,
+            classes=8,
+            enc_layers=2,
+            enc_units=64,
+            dec_layers=2,
+            dec_units=64,
+            head_layers=2,
+            head_units=64,
+            cnn_depth=8,
             # ~3k updates instead of the paper's 25k: larger steps so it learns in minutes.
-            model_lr=3e-4, actor_lr=1e-4, critic_lr=1e-4,
+            model_lr=3e-4,
+            actor_lr=1e-4,
+            critic_lr=1e-4,
         ),
     },
     "train": {
@@ -181,7 +197,11 @@ PRESETS: dict[str, dict[str, object]] = {
             steps=2_000,
         ),
         "cpu": TrainConfig(
-            batch=8, length=32, train_ratio=64.0, prefill=256, chunk_iters=250,
+            batch=8,
+            length=32,
+            train_ratio=64.0,
+            prefill=256,
+            chunk_iters=250,
             steps=12_000,
         ),
     },
@@ -332,12 +352,16 @@ def validate(cfg: Config) -> Config:
     if t.train_ratio <= 0:
         raise ConfigError(f"train.train_ratio must be positive, got {t.train_ratio}")
     if t.replay_capacity < 0:
-        raise ConfigError(f"train.replay_capacity must be >= 0, got {t.replay_capacity}")
+        raise ConfigError(
+            f"train.replay_capacity must be >= 0, got {t.replay_capacity}"
+        )
     if cfg.prefill_iters * cfg.env.num_envs > cfg.capacity:
         raise ConfigError("train.replay_capacity is smaller than the prefill")
     f = cfg.model.counterfactual_fraction
     if not 0.0 <= f <= 1.0 or (f > 0.0 and cfg.mode != "crssm"):
-        raise ConfigError(f"model.counterfactual_fraction={f}: needs 0 <= f <= 1, and mode=crssm if > 0")
+        raise ConfigError(
+            f"model.counterfactual_fraction={f}: needs 0 <= f <= 1, and mode=crssm if > 0"
+        )
     return cfg
 
 

@@ -66,14 +66,12 @@ def _reduce(metrics: dict) -> tuple[dict, dict]:
     per_agent = {
         k: np.asarray(v).mean(axis=1) for k, v in m.items() if k not in EP_KEYS
     }
-    if "episodes" in m:
-        eps = np.asarray(m["episodes"]).reshape(len(next(iter(m.values()))), -1).sum(1)
-        ret = np.asarray(m["return_sum"]).reshape(eps.shape[0], -1).sum(1)
-        length = np.asarray(m["length_sum"]).reshape(eps.shape[0], -1).sum(1)
+    if "episodes" in m:  # episode sums over the chunk's blocks, per agent
+        eps, ret, length = (np.asarray(m[k]).sum(axis=1) for k in EP_KEYS)
         with np.errstate(invalid="ignore", divide="ignore"):
             per_agent["env/return"] = np.where(eps > 0, ret / eps, np.nan)
             per_agent["env/length"] = np.where(eps > 0, length / eps, np.nan)
-        per_agent["env/episodes"] = eps
+        per_agent["env/episodes"] = eps.astype(np.float64)
     means = {
         k: float(np.nanmean(v)) if np.isfinite(v).any() else None
         for k, v in per_agent.items()

@@ -1,0 +1,112 @@
+"""Dreams of many worlds: ``python dream.py <run dir> [<run dir> ...] [key=value ...]``.
+
+    python dream.py runs/a [contexts=0.1,1.0] [counterfactual=0.5] [episodes=2] [agent=0]
+                    [out=<dir>] [post_steps=5] [steps=100] [columns=24] [dim=length]
+                    [seed=0] [deterministic=false]
+
+Per run: episodes in each factual context (trained policy), the posterior over the first
+post_steps rows, then open-loop imagination with the recorded actions, decoded under each
+conditioning context (the factual ones plus counterfactual=...; 'none' = factual only).
+contexts are values of dim (default: the last context dim, CartPole's pole length) or
+full vectors g:l. Writes PNG strips and GIFs (truth / model / (model-truth+1)/2; green
+border = posterior, red = imagined, black bar = predicted termination) and dreams.json
+to out (default <run>/dreams; with several runs out/<run name>), and prints the
+pole-length table (CartPole pixels; L measured as pole_extent_px / 40).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+KEYS = {
+    "contexts": str,
+    "counterfactual": str,
+    "episodes": int,
+    "agent": int,
+    "out": str,
+    "post_steps": int,
+    "steps": int,
+    "columns": int,
+    "dim": str,
+    "seed": int,
+    "deterministic": bool,
+}
+
+
+def _parse(argv: list[str]) -> tuple[list[str], dict]:
+    dirs, opts = [], {}
+    for a in argv:
+        if "=" not in a:
+            dirs.append(a)
+            continue
+        k, v = a.split("=", 1)
+        if k not in KEYS:
+            import difflib
+
+            hint = difflib.get_close_matches(k, KEYS, n=1)
+            raise ValueError(
+                f"unknown key {k!r}"
+                + (f"; did you mean {hint[0]!r}?" if hint else "")
+                + " (see --help)"
+            )
+        tp = KEYS[k]
+        if tp is bool:
+            if v.lower() not in ("1", "true", "yes", "on", "0", "false", "no", "off"):
+                raise ValueError(f"{k}={v!r} is not a bool (true/false)")
+            opts[k] = v.lower() in ("1", "true", "yes", "on")
+        elif tp is int:
+            try:
+                opts[k] = int(v.replace("_", ""))
+            except ValueError:
+                raise ValueError(f"{k}={v!r} is not an integer") from None
+        else:
+            opts[k] = v
+    if not dirs:
+        raise ValueError("give at least one run directory (see python dream.py --help)")
+    for d in dirs:
+        if not os.path.isdir(d):
+            raise ValueError(f"{d} is not a directory")
+    return dirs, opts
+
+
+def main(argv: list[str]) -> int:
+    if any(a in ("-h", "--help", "help") for a in argv):
+        print(__doc__)
+        return 0
+    try:
+        dirs, opts = _parse(argv)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    _enable_compile_cache()
+    from mjx_dreamer import dreams, io
+
+    summaries = []
+    try:
+        for d in dirs:
+            o = dict(opts)
+            if "out" in o and len(dirs) > 1:
+                o["out"] = os.path.join(o["out"], os.path.basename(os.path.normpath(d)))
+            summaries.append(dreams.dream_run(d, **o))
+            print(f"{d}: {len(summaries[-1]['pairs'])} pairs -> {summaries[-1]['out']}")
+    except (ValueError, OSError, io.CheckpointError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    print(dreams.table(summaries))
+    return 0
+
+
+def _enable_compile_cache() -> None:
+    # As train.py: reruns on the same run start without recompiling.
+    import jax
+
+    cache = os.environ.get(
+        "MJX_DREAMER_CACHE", os.path.expanduser("~/.cache/mjx_dreamer_jax")
+    )
+    jax.config.update("jax_compilation_cache_dir", cache)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
