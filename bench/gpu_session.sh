@@ -13,8 +13,8 @@ for step in "$@"; do
   echo "=== $step $(date +%T)"
   case "$step" in
     envs) timeout 200 python3 bench/envs.py --batches 16,256,1024,4096,8192 --steps 50 --out "$OUT" ;;
-    train) timeout 240 python3 bench/train.py --agents 1,10,40 --chunks 2 --out "$OUT" ;;
-    trainw) timeout 240 python3 bench/train.py --agents 1,10 --chunks 2 --out "$OUT" env=walker ;;
+    train) timeout 240 python3 bench/train.py --agents 1,10,40 --chunks 2 --suffix=-paper --out "$OUT" ;;
+    trainw) timeout 240 python3 bench/train.py --agents 1,10 --chunks 2 --suffix=-walker --out "$OUT" env=walker ;;
     eval) timeout 200 python3 bench/eval.py --env walker --agents 1,10 --episodes 50 --out "$OUT" ;;
     cartpole*) # cartpole:<seconds>: train/resume the paper-config hidden CartPole run
       secs="${step#cartpole:}"; d=runs/gpu-cartpole-hidden

@@ -44,7 +44,9 @@ def update_flops(program, runner, cfg) -> float | None:
 
 def measure(base: C.Config, agents: int, chunks: int) -> dict:
     cfg = dataclasses.replace(base, seeds=tuple(range(agents)), progress=False)
-    env = envs.make(cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal)
+    env = envs.make(
+        cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal
+    )
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
     runner = program.prefill(program.init(keys, pools))[0]
@@ -78,6 +80,7 @@ def main() -> None:
     ap.add_argument("--agents", default="1,10,40")
     ap.add_argument("--chunks", type=int, default=2)
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    ap.add_argument("--suffix", default="", help="appended to the JSON file name")
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args()
     base = C.parse(["train.chunk_iters=8", *args.overrides])
@@ -87,31 +90,49 @@ def main() -> None:
     kind = dev.device_kind
     peak = next((v for k, v in PEAK_TFLOPS.items() if k in kind), None)
     print(f"device: {kind}  config: {' '.join(args.overrides) or 'paper'}")
-    print(f"{'agents':>6} {'upd/s/agent':>12} {'upd/s total':>12} {'env st/s':>10} "
-          f"{'chunk s':>8} {'wall x vs 1':>11}")
+    print(
+        f"{'agents':>6} {'upd/s/agent':>12} {'upd/s total':>12} {'env st/s':>10} "
+        f"{'chunk s':>8} {'wall x vs 1':>11}"
+    )
     for r in rows:
         r["wall_ratio_vs_1"] = r["chunk_seconds"] / one["chunk_seconds"]
-        print(f"{r['agents']:>6} {r['updates_per_s_per_agent']:>12.2f} "
-              f"{r['updates_per_s_total']:>12.2f} {r['env_steps_per_s_total']:>10.1f} "
-              f"{r['chunk_seconds']:>8.2f} {r['wall_ratio_vs_1']:>11.2f}")
+        print(
+            f"{r['agents']:>6} {r['updates_per_s_per_agent']:>12.2f} "
+            f"{r['updates_per_s_total']:>12.2f} {r['env_steps_per_s_total']:>10.1f} "
+            f"{r['chunk_seconds']:>8.2f} {r['wall_ratio_vs_1']:>11.2f}"
+        )
     if one["update_flops"]:
         f = one["update_flops"]
         achieved = f * one["updates_per_s_per_agent"]
-        print(f"one update: {f / 1e9:.1f} GFLOP; 1 agent reaches {achieved / 1e12:.3f} TFLOP/s")
+        print(
+            f"one update: {f / 1e9:.1f} GFLOP; 1 agent reaches {achieved / 1e12:.3f} TFLOP/s"
+        )
         for r in rows:
             r["tflops"] = f * r["updates_per_s_total"] / 1e12
             if peak:
                 r["fraction_of_fp32_peak"] = r["tflops"] / peak[1]
                 r["fraction_of_bf16_peak"] = r["tflops"] / peak[0]
-    commit = os.environ.get("GIT_COMMIT") or subprocess.run(
-        ["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-        cwd=os.path.dirname(__file__)).stdout.strip()
+    commit = (
+        os.environ.get("GIT_COMMIT")
+        or subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            cwd=os.path.dirname(__file__),
+        ).stdout.strip()
+    )
     date = datetime.date.today().isoformat()
-    out = {"command": "python bench/train.py " + " ".join(sys.argv[1:]), "commit": commit,
-           "device": kind, "platform": dev.platform, "date": date,
-           "config": C.to_dict(base), "rows": rows}
+    out = {
+        "command": "python bench/train.py " + " ".join(sys.argv[1:]),
+        "commit": commit,
+        "device": kind,
+        "platform": dev.platform,
+        "date": date,
+        "config": C.to_dict(base),
+        "rows": rows,
+    }
     os.makedirs(args.out, exist_ok=True)
-    path = os.path.join(args.out, f"train-{dev.platform}-{date}.json")
+    path = os.path.join(args.out, f"train-{dev.platform}-{date}{args.suffix}.json")
     with open(path, "w") as f:
         json.dump(out, f, indent=1)
     print("wrote", path)
