@@ -24,9 +24,14 @@ def make_evaluate(
     episodes: int,
     deterministic: bool = False,
     random_policy: bool = False,
+    steps: int | None = None,
 ):
-    """Build jitted evaluate(states[G], contexts[G, K, C], keys[G, 2]) -> EvalOut."""
-    steps = env.episode_length + 1  # the reset row, then up to episode_length steps
+    """Build jitted evaluate(states[G], contexts[G, K, C], keys[G, 2]) -> EvalOut.
+
+    `steps` caps the scan (default: the whole episode); unfinished episodes report 0.
+    """
+    # The reset row is given; episode_length steps reach the time limit.
+    steps = steps or env.episode_length
     normalize = env.contexts.normalize
 
     def one_agent(state: AgentState, contexts: Array, key: Array) -> EvalOut:
