@@ -12,8 +12,9 @@ python3 -c "import jax; print(jax.__version__, jax.devices())"
 for step in "$@"; do
   echo "=== $step $(date +%T)"
   case "$step" in
-    envs) timeout 200 python3 bench/envs.py --batches 16,256,1024,4096,8192 --steps 50 --out "$OUT" ;;
-    train) timeout 240 python3 bench/train.py --agents 1,10,40 --chunks 2 --suffix=-paper --out "$OUT" ;;
+    envs) timeout 170 python3 bench/envs.py --envs walker,cartpole --batches 256,8192 --steps 20 \
+            --modes env --repeats 2 --out "$OUT" ;;
+    train) timeout 280 python3 bench/train.py --agents 1,10,40 --chunks 2 --suffix=-paper --out "$OUT" ;;
     trainw) timeout 240 python3 bench/train.py --agents 1,10 --chunks 2 --suffix=-walker --out "$OUT" env=walker ;;
     eval) timeout 200 python3 bench/eval.py --env walker --agents 1,10 --episodes 50 --out "$OUT" ;;
     cartpole*) # cartpole:<seconds>: train/resume the paper-config hidden CartPole run
