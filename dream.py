@@ -79,8 +79,9 @@ def main(argv: list[str]) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    _enable_compile_cache()
     from mjx_dreamer import dreams, io
+
+    io.enable_compile_cache()
 
     summaries = []
     try:
@@ -95,17 +96,6 @@ def main(argv: list[str]) -> int:
         return 1
     print(dreams.table(summaries))
     return 0
-
-
-def _enable_compile_cache() -> None:
-    # As train.py: reruns on the same run start without recompiling.
-    import jax
-
-    cache = os.environ.get(
-        "MJX_DREAMER_CACHE", os.path.expanduser("~/.cache/mjx_dreamer_jax")
-    )
-    jax.config.update("jax_compilation_cache_dir", cache)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
 if __name__ == "__main__":

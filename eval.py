@@ -1,7 +1,7 @@
 """Evaluate runs on the 84-context grid, or report: ``python eval.py <run dir> [...]``.
 
-    python eval.py runs/a runs/b [episodes=50] [deterministic=true] [random=false]
-    python eval.py report runs/a runs/b ... [out=report_dir]
+python eval.py runs/a runs/b [episodes=50] [deterministic=true] [random=false]
+python eval.py report runs/a runs/b ... [out=report_dir]
 """
 
 from __future__ import annotations
@@ -23,7 +23,10 @@ def _parse(argv):
             import difflib
 
             hint = difflib.get_close_matches(k, KEYS, n=1)
-            raise ValueError(f"unknown eval key {k!r}" + (f"; did you mean {hint[0]!r}?" if hint else ""))
+            raise ValueError(
+                f"unknown eval key {k!r}"
+                + (f"; did you mean {hint[0]!r}?" if hint else "")
+            )
         if KEYS[k] is bool:
             opts[k] = v.lower() in ("1", "true", "yes", "on")
         else:
@@ -45,14 +48,20 @@ def main(argv: list[str]) -> int:
         dirs, opts = _parse(argv)
         from mjx_dreamer import eval_run, io
 
+        io.enable_compile_cache()
+
         for d in dirs:
             info = eval_run.evaluate_run(
-                d, episodes=opts.get("episodes", 50),
+                d,
+                episodes=opts.get("episodes", 50),
                 deterministic=opts.get("deterministic", False),
-                random_baseline=opts.get("random", True), seed=opts.get("seed", 0),
+                random_baseline=opts.get("random", True),
+                seed=opts.get("seed", 0),
             )
-            print(f"{d}: {info['agents']} agents x {info['contexts']} contexts x "
-                  f"{info['episodes']} episodes in {info['seconds']:.1f} s -> {eval_run.EVAL_FILE}")
+            print(
+                f"{d}: {info['agents']} agents x {info['contexts']} contexts x "
+                f"{info['episodes']} episodes in {info['seconds']:.1f} s -> {eval_run.EVAL_FILE}"
+            )
     except (ValueError, io.CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

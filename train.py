@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import sys
 
 
@@ -19,7 +18,7 @@ def main(argv: list[str]) -> int:
     except (C.ConfigError, ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    _enable_compile_cache()
+    io.enable_compile_cache()
     try:
         run_dir = trainer.train(cfg)
     except (trainer.NonFiniteError, io.CheckpointError, C.ConfigError, ValueError) as e:
@@ -30,20 +29,11 @@ def main(argv: list[str]) -> int:
         from mjx_dreamer import eval_run
 
         info = eval_run.evaluate_run(run_dir)
-        print(f"evaluated {info['agents']} agents x {info['contexts']} contexts "
-              f"x {info['episodes']} episodes in {info['seconds']:.1f} s -> {run_dir}/eval.jsonl")
+        print(
+            f"evaluated {info['agents']} agents x {info['contexts']} contexts "
+            f"x {info['episodes']} episodes in {info['seconds']:.1f} s -> {run_dir}/eval.jsonl"
+        )
     return 0
-
-
-def _enable_compile_cache() -> None:
-    # Walker jits take 5-20 s on a CPU; the persistent cache makes reruns start fast.
-    import jax
-
-    cache = os.environ.get(
-        "MJX_DREAMER_CACHE", os.path.expanduser("~/.cache/mjx_dreamer_jax")
-    )
-    jax.config.update("jax_compilation_cache_dir", cache)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
 if __name__ == "__main__":

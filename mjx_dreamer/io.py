@@ -14,6 +14,15 @@ from flax import serialization
 CHECKPOINT = "checkpoint.msgpack"
 
 
+def enable_compile_cache() -> None:
+    """Persist XLA compilations: walker jits take 5-20 s on a CPU, reruns start fast."""
+    cache = os.environ.get(
+        "MJX_DREAMER_CACHE", os.path.expanduser("~/.cache/mjx_dreamer_jax")
+    )
+    jax.config.update("jax_compilation_cache_dir", cache)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
 class CheckpointError(RuntimeError):
     """A missing, corrupt or incompatible checkpoint (one-line message)."""
 
