@@ -28,9 +28,12 @@ from mjx_dreamer.evaluate import make_evaluate  # noqa: E402
 
 
 def measure(cfg: C.Config, env, agents: int, episodes: int, steps: int | None) -> dict:
-    agent = make_agent(cfg, env.obs_size, env.action_size, env.discrete, env.pixels,
-                       env.contexts.dim)
-    states = jax.jit(jax.vmap(agent.init))(jax.random.split(jax.random.PRNGKey(0), agents))
+    agent = make_agent(
+        cfg, env.obs_size, env.action_size, env.discrete, env.pixels, env.contexts.dim
+    )
+    states = jax.jit(jax.vmap(agent.init))(
+        jax.random.split(jax.random.PRNGKey(0), agents)
+    )
     grid, _ = env.contexts.grid()
     contexts = np.broadcast_to(grid, (agents, *grid.shape))
     keys = jax.random.split(jax.random.PRNGKey(1), agents)
@@ -42,10 +45,16 @@ def measure(cfg: C.Config, env, agents: int, episodes: int, steps: int | None) -
     out = jax.block_until_ready(compiled(states, contexts, keys))
     run_s = time.time() - t0
     n_steps = steps or env.episode_length
-    return {"agents": agents, "contexts": grid.shape[0], "episodes": episodes,
-            "steps": n_steps, "compile_s": compile_s, "run_s": run_s,
-            "env_steps_per_s": agents * grid.shape[0] * episodes * n_steps / run_s,
-            "mean_return": float(np.asarray(out.returns).mean())}
+    return {
+        "agents": agents,
+        "contexts": grid.shape[0],
+        "episodes": episodes,
+        "steps": n_steps,
+        "compile_s": compile_s,
+        "run_s": run_s,
+        "env_steps_per_s": agents * grid.shape[0] * episodes * n_steps / run_s,
+        "mean_return": float(np.asarray(out.returns).mean()),
+    }
 
 
 def main() -> None:
@@ -53,27 +62,51 @@ def main() -> None:
     ap.add_argument("--env", default="walker")
     ap.add_argument("--agents", default="1,10")
     ap.add_argument("--episodes", type=int, default=50)
-    ap.add_argument("--steps", type=int, default=0, help="cap episode length (CPU runs)")
+    ap.add_argument(
+        "--steps", type=int, default=0, help="cap episode length (CPU runs)"
+    )
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args()
     cfg = C.parse([f"env={args.env}", *args.overrides])
-    env = envs.make(cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal)
+    env = envs.make(
+        cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal
+    )
     dev = jax.devices()[0]
-    rows = [measure(cfg, env, int(g), args.episodes, args.steps or None)
-            for g in args.agents.split(",")]
-    print(f"device: {dev.device_kind}  env: {args.env}  config: {' '.join(args.overrides) or 'paper'}")
-    print(f"{'agents':>6} {'contexts':>8} {'episodes':>8} {'steps':>6} {'compile s':>9} "
-          f"{'run s':>8} {'env st/s':>10}")
+    rows = [
+        measure(cfg, env, int(g), args.episodes, args.steps or None)
+        for g in args.agents.split(",")
+    ]
+    print(
+        f"device: {dev.device_kind}  env: {args.env}  config: {' '.join(args.overrides) or 'paper'}"
+    )
+    print(
+        f"{'agents':>6} {'contexts':>8} {'episodes':>8} {'steps':>6} {'compile s':>9} "
+        f"{'run s':>8} {'env st/s':>10}"
+    )
     for r in rows:
-        print(f"{r['agents']:>6} {r['contexts']:>8} {r['episodes']:>8} {r['steps']:>6} "
-              f"{r['compile_s']:>9.1f} {r['run_s']:>8.1f} {r['env_steps_per_s']:>10.0f}")
-    commit = os.environ.get("GIT_COMMIT") or subprocess.run(
-        ["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-        cwd=os.path.dirname(__file__)).stdout.strip()
+        print(
+            f"{r['agents']:>6} {r['contexts']:>8} {r['episodes']:>8} {r['steps']:>6} "
+            f"{r['compile_s']:>9.1f} {r['run_s']:>8.1f} {r['env_steps_per_s']:>10.0f}"
+        )
+    commit = (
+        os.environ.get("GIT_COMMIT")
+        or subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            cwd=os.path.dirname(__file__),
+        ).stdout.strip()
+    )
     date = datetime.date.today().isoformat()
-    out = {"command": "python bench/eval.py " + " ".join(sys.argv[1:]), "commit": commit,
-           "device": dev.device_kind, "platform": dev.platform, "date": date, "rows": rows}
+    out = {
+        "command": "python bench/eval.py " + " ".join(sys.argv[1:]),
+        "commit": commit,
+        "device": dev.device_kind,
+        "platform": dev.platform,
+        "date": date,
+        "rows": rows,
+    }
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, f"eval-{args.env}-{dev.platform}-{date}.json")
     with open(path, "w") as f:

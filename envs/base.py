@@ -113,7 +113,9 @@ class ContextSpace:
                 n_out = int((~ins).sum())
                 out.append({0: "I", 1: "I+E", 2: "E"}[n_out])
             else:
-                raise ValueError(f"regions are defined for single_0|single_1|dual, not {setting!r}")
+                raise ValueError(
+                    f"regions are defined for single_0|single_1|dual, not {setting!r}"
+                )
         return out
 
     def sample_train(

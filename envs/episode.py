@@ -14,7 +14,9 @@ def _tree_where(pred: Array, a, b):
     return jax.tree.map(lambda x, y: jnp.where(pred, x, y), a, b)
 
 
-def make_env(physics: Physics, pixels: bool = False, time_limit_terminal: bool = True) -> Env:
+def make_env(
+    physics: Physics, pixels: bool = False, time_limit_terminal: bool = True
+) -> Env:
     """Wrap a Physics record into an episodic Env (DreamerV3 row conventions)."""
     empty_image = jnp.zeros((0,), jnp.uint8)
 

@@ -28,7 +28,9 @@ def load_run(run_dir: str):
             cfg = C.from_dict(json.load(f))
     except (json.JSONDecodeError, TypeError) as e:
         raise io.CheckpointError(f"corrupt config.json in {run_dir}: {e}") from None
-    env = envs.make(cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal)
+    env = envs.make(
+        cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal
+    )
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
     template = jax.eval_shape(program.init, keys, pools)
@@ -41,15 +43,30 @@ def _rows(base: dict, contexts, returns, lengths, grid_index) -> list[dict]:
     for k, ctx in enumerate(contexts):
         r, n = np.asarray(returns[k], np.float64), np.asarray(lengths[k])
         idx, changed = grid_index(ctx)
-        out.append({**base, "context": [float(c) for c in ctx], "context_index": idx,
-                    "changed": changed, "returns": r.round(4).tolist(),
-                    "lengths": n.tolist(), "mean": float(r.mean()), "std": float(r.std()),
-                    "min": float(r.min()), "max": float(r.max())})
+        out.append(
+            {
+                **base,
+                "context": [float(c) for c in ctx],
+                "context_index": idx,
+                "changed": changed,
+                "returns": r.round(4).tolist(),
+                "lengths": n.tolist(),
+                "mean": float(r.mean()),
+                "std": float(r.std()),
+                "min": float(r.min()),
+                "max": float(r.max()),
+            }
+        )
     return out
 
 
-def evaluate_run(run_dir: str, episodes: int = 50, deterministic: bool = False,
-                 random_baseline: bool = True, seed: int = 0) -> dict:
+def evaluate_run(
+    run_dir: str,
+    episodes: int = 50,
+    deterministic: bool = False,
+    random_baseline: bool = True,
+    seed: int = 0,
+) -> dict:
     """Evaluate every agent of a run on the 84-context grid (experts: their own context)."""
     cfg, env, program, runner, meta = load_run(run_dir)
     space = env.contexts
@@ -74,34 +91,59 @@ def evaluate_run(run_dir: str, episodes: int = 50, deterministic: bool = False,
     policy = "deterministic" if deterministic else "sampled"
     rows = []
     for g, spec in enumerate(specs):
-        base = {"env": cfg.env.name, "obs": cfg.env.obs, "mode": cfg.mode,
-                "setting": spec.setting, "seed": spec.seed,
-                "checkpoint_step": int(meta["env_steps"]), "policy": policy}
+        base = {
+            "env": cfg.env.name,
+            "obs": cfg.env.obs,
+            "mode": cfg.mode,
+            "setting": spec.setting,
+            "seed": spec.seed,
+            "checkpoint_step": int(meta["env_steps"]),
+            "policy": policy,
+        }
         rows += _rows(base, contexts[g], out.returns[g], out.lengths[g], grid_index)
     if random_baseline:
-        rows += _random_rows(cfg, env, program, runner, specs, grid, episodes, seed, grid_index)
+        rows += _random_rows(
+            cfg, env, program, runner, specs, grid, episodes, seed, grid_index
+        )
     text = "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows)
     # Atomic replace: a second evaluation replaces the file, a killed one leaves the old.
     io.atomic_write(os.path.join(run_dir, EVAL_FILE), text.encode())
-    return {"run_dir": run_dir, "agents": len(specs), "contexts": contexts.shape[1],
-            "episodes": episodes, "seconds": seconds, "rows": len(rows)}
+    return {
+        "run_dir": run_dir,
+        "agents": len(specs),
+        "contexts": contexts.shape[1],
+        "episodes": episodes,
+        "seconds": seconds,
+        "rows": len(rows),
+    }
 
 
 def _random_rows(cfg, env, program, runner, specs, grid, episodes, seed, grid_index):
     """Uniform-random policy on the grid and the expert contexts, one row set per seed."""
     space = env.contexts
-    experts = np.asarray(list(dict.fromkeys(tuple(map(float, c)) for c in space.experts)))
+    experts = np.asarray(
+        list(dict.fromkeys(tuple(map(float, c)) for c in space.experts))
+    )
     contexts = np.concatenate([grid, experts]).astype(np.float32)
     seeds = sorted({s.seed for s in specs}, key=[s.seed for s in specs].index)
     # Every seed has at least one agent; its state only shapes the (unused) policy carry.
     first = jax.tree.map(lambda x: x[: len(seeds)], runner.agent)
-    keys = np.stack([np.asarray(jax.random.fold_in(jax.random.PRNGKey(seed), s)) for s in seeds])
+    keys = np.stack(
+        [np.asarray(jax.random.fold_in(jax.random.PRNGKey(seed), s)) for s in seeds]
+    )
     evaluate = make_evaluate(env, program.agent, episodes, random_policy=True)
     ctx = np.broadcast_to(contexts, (len(seeds), *contexts.shape))
     out = jax.device_get(evaluate(first, ctx, keys))
     rows = []
     for i, s in enumerate(seeds):
-        base = {"env": cfg.env.name, "obs": cfg.env.obs, "mode": "random", "setting": "random",
-                "seed": s, "checkpoint_step": 0, "policy": "random"}
+        base = {
+            "env": cfg.env.name,
+            "obs": cfg.env.obs,
+            "mode": "random",
+            "setting": "random",
+            "seed": s,
+            "checkpoint_step": 0,
+            "policy": "random",
+        }
         rows += _rows(base, contexts, out.returns[i], out.lengths[i], grid_index)
     return rows

@@ -55,7 +55,9 @@ def agent_specs(cfg: Config, space) -> list[AgentSpec]:
     for setting in cfg.setting:
         for seed in cfg.seeds:
             if setting == "experts":  # benchmark.md 9.2: 20 unique expert contexts
-                unique = list(dict.fromkeys(tuple(float(v) for v in c) for c in space.experts))
+                unique = list(
+                    dict.fromkeys(tuple(float(v) for v in c) for c in space.experts)
+                )
                 specs += [AgentSpec("specific", seed, c) for c in unique]
             elif setting == "specific":
                 specs.append(AgentSpec(setting, seed, tuple(cfg.env.context)))
@@ -70,7 +72,9 @@ def training_pools(cfg: Config, env: Env) -> tuple[np.ndarray, np.ndarray]:
     keys, pools = [], []
     for spec in agent_specs(cfg, space):
         k_ctx = jax.random.fold_in(agent_key(spec.seed), 1)
-        pool = space.sample_train(k_ctx, spec.setting, cfg.env.num_contexts, spec.context)
+        pool = space.sample_train(
+            k_ctx, spec.setting, cfg.env.num_contexts, spec.context
+        )
         pools.append(np.asarray(space.validate(pool)))
         keys.append(np.asarray(agent_key(spec.seed)))
     return np.stack(keys), np.stack(pools)

@@ -16,9 +16,19 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("eval") / "run"
-    cfg = trainer.resolve(["env=cartpole", "model=debug", "mode=crssm", "setting=single_1",
-                           "seeds=0,42", "train.chunk_iters=10", "steps=164",
-                           "progress=false", f"run_dir={d}"])
+    cfg = trainer.resolve(
+        [
+            "env=cartpole",
+            "model=debug",
+            "mode=crssm",
+            "setting=single_1",
+            "seeds=0,42",
+            "train.chunk_iters=10",
+            "steps=164",
+            "progress=false",
+            f"run_dir={d}",
+        ]
+    )
     return trainer.train(cfg)
 
 
@@ -36,7 +46,11 @@ def test_grid_eval_rows_and_reproducibility(run_dir):
     assert {r["seed"] for r in agents} == {0, 42}
     assert sorted({r["context_index"] for r in agents}) == list(range(84))
     for r in agents:
-        assert len(r["returns"]) == 3 and r["mode"] == "crssm" and r["setting"] == "single_1"
+        assert (
+            len(r["returns"]) == 3
+            and r["mode"] == "crssm"
+            and r["setting"] == "single_1"
+        )
         # CartPole: reward 1 per step, so the return equals the episode length.
         assert r["returns"] == [float(x) for x in r["lengths"]]
         assert 1 <= min(r["lengths"]) and max(r["lengths"]) <= 500
@@ -64,8 +78,13 @@ def test_killed_evaluation_leaves_the_old_file_and_no_partial(run_dir, monkeypat
 
 
 def _eval_cli(*args):
-    return subprocess.run([sys.executable, "eval.py", *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "eval.py", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 def test_missing_and_corrupt_checkpoints_are_one_line_errors(run_dir, tmp_path):
@@ -89,7 +108,9 @@ def test_missing_and_corrupt_checkpoints_are_one_line_errors(run_dir, tmp_path):
 
 
 def test_deterministic_policy_option(run_dir):
-    eval_run.evaluate_run(run_dir, episodes=2, deterministic=True, random_baseline=False)
+    eval_run.evaluate_run(
+        run_dir, episodes=2, deterministic=True, random_baseline=False
+    )
     rows = _rows(run_dir)
     assert {r["policy"] for r in rows} == {"deterministic"}
     assert all(np.isfinite(r["mean"]) for r in rows)
@@ -101,7 +122,9 @@ def test_expert_set_is_twenty_contexts_per_seed():
     from mjx_dreamer import config as C
     from mjx_dreamer.train_loop import agent_specs
 
-    cfg = C.parse(["env=walker", "mode=hidden", "setting=experts", "seeds=0,42,1337,13,71"])
+    cfg = C.parse(
+        ["env=walker", "mode=hidden", "setting=experts", "seeds=0,42,1337,13,71"]
+    )
     space = envs.context_space("walker")
     specs = agent_specs(cfg, space)
     assert len(specs) == 100 and {s.setting for s in specs} == {"specific"}

@@ -14,8 +14,15 @@ from mjx_dreamer import io, trainer
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # debug preset: prefill 15 + 64/4 = 31 iterations (124 steps); chunks of 10 iterations.
-BASE = ["env=cartpole", "model=debug", "mode=crssm", "setting=dual", "train.chunk_iters=10",
-        "train.checkpoint_every=1", "progress=false"]
+BASE = [
+    "env=cartpole",
+    "model=debug",
+    "mode=crssm",
+    "setting=dual",
+    "train.chunk_iters=10",
+    "train.checkpoint_every=1",
+    "progress=false",
+]
 PREFILL, CHUNK = 124, 40
 
 
@@ -55,7 +62,9 @@ def test_run_dir_contents_and_metrics(full_run):
 def test_resume_is_bit_exact(full_run, tmp_path):
     part = _train(tmp_path, "part", [f"steps={PREFILL + CHUNK}", "seeds=0,42"])
     assert _leaves(part)[1]["chunk"] == 1
-    cfg = trainer.resolve([f"resume={part}", f"steps={PREFILL + 3 * CHUNK}", "progress=false"])
+    cfg = trainer.resolve(
+        [f"resume={part}", f"steps={PREFILL + 3 * CHUNK}", "progress=false"]
+    )
     trainer.train(cfg)
     a, meta_a = _leaves(full_run)
     b, meta_b = _leaves(part)
@@ -84,15 +93,22 @@ def test_agent_in_batch_equals_agent_alone(full_run, tmp_path):
 
 def test_planted_nan_stops_and_keeps_last_good_checkpoint(tmp_path):
     with pytest.raises(trainer.NonFiniteError, match="non-finite loss"):
-        _train(tmp_path, "nan", [f"steps={PREFILL + 3 * CHUNK}"], plant_nan_after_chunk=1)
+        _train(
+            tmp_path, "nan", [f"steps={PREFILL + 3 * CHUNK}"], plant_nan_after_chunk=1
+        )
     leaves, meta = _leaves(tmp_path / "nan")
     assert meta["chunk"] == 1
     assert all(np.isfinite(v).all() for v in leaves.values() if v.dtype.kind == "f")
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "train.py", *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "train.py", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def test_cli_errors_are_one_line(tmp_path):
