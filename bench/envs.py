@@ -15,7 +15,6 @@ import json
 import os
 import platform
 import statistics
-import subprocess
 import sys
 import time
 
@@ -28,6 +27,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from mujoco import rollout as mj_rollout  # noqa: E402
 
+from bench.common import git_commit  # noqa: E402
 from envs.episode import make_env  # noqa: E402
 
 SUBSTEPS = {"walker": 10, "cartpole": 1}  # C physics steps per control step
@@ -143,18 +143,6 @@ def bench_c(name, batch, repeats, threads, budget):
     return batch * nstep / sub / statistics.median(runs[1:])
 
 
-def _git_commit() -> str:
-    # The GPU runner may get the tree without .git: allow GIT_COMMIT from the caller.
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True
-        )
-        commit = out.stdout.strip()
-    except OSError:
-        commit = ""
-    return commit or os.environ.get("GIT_COMMIT", "unknown")
-
-
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--envs", default="walker,cartpole")
@@ -186,7 +174,7 @@ def main(argv=None):
     backend = jax.default_backend()
     meta = dict(
         command=" ".join([os.path.basename(sys.executable)] + sys.argv),
-        git_commit=_git_commit(),
+        git_commit=git_commit(),
         device=jax.devices()[0].device_kind,
         n_devices=jax.device_count(),
         platform=backend,

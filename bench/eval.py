@@ -9,10 +9,7 @@ Prints a table and writes bench/results/eval-<platform>-<date>.json.
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
 import os
-import subprocess
 import sys
 import time
 
@@ -22,6 +19,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
+from bench.common import write_result  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
 from mjx_dreamer.agent import make_agent  # noqa: E402
 from mjx_dreamer.evaluate import make_evaluate  # noqa: E402
@@ -89,28 +87,7 @@ def main() -> None:
             f"{r['agents']:>6} {r['contexts']:>8} {r['episodes']:>8} {r['steps']:>6} "
             f"{r['compile_s']:>9.1f} {r['run_s']:>8.1f} {r['env_steps_per_s']:>10.0f}"
         )
-    commit = (
-        os.environ.get("GIT_COMMIT")
-        or subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            cwd=os.path.dirname(__file__),
-        ).stdout.strip()
-    )
-    date = datetime.date.today().isoformat()
-    out = {
-        "command": "python bench/eval.py " + " ".join(sys.argv[1:]),
-        "commit": commit,
-        "device": dev.device_kind,
-        "platform": dev.platform,
-        "date": date,
-        "rows": rows,
-    }
-    os.makedirs(args.out, exist_ok=True)
-    path = os.path.join(args.out, f"eval-{args.env}-{dev.platform}-{date}.json")
-    with open(path, "w") as f:
-        json.dump(out, f, indent=1)
+    path = write_result(args.out, f"eval-{args.env}", dev, {"rows": rows})
     print("wrote", path)
 
 

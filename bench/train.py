@@ -9,10 +9,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import datetime
-import json
 import os
-import subprocess
 import sys
 import time
 
@@ -22,6 +19,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
+from bench.common import write_result  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
 from mjx_dreamer import replay as rb  # noqa: E402
 from mjx_dreamer.train_loop import iters_per_chunk, make_program, training_pools  # noqa: E402
@@ -112,29 +110,12 @@ def main() -> None:
             if peak:
                 r["fraction_of_fp32_peak"] = r["tflops"] / peak[1]
                 r["fraction_of_bf16_peak"] = r["tflops"] / peak[0]
-    commit = (
-        os.environ.get("GIT_COMMIT")
-        or subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            cwd=os.path.dirname(__file__),
-        ).stdout.strip()
+    path = write_result(
+        args.out,
+        f"train{args.suffix}",
+        dev,
+        {"config": C.to_dict(base), "rows": rows},
     )
-    date = datetime.date.today().isoformat()
-    out = {
-        "command": "python bench/train.py " + " ".join(sys.argv[1:]),
-        "commit": commit,
-        "device": kind,
-        "platform": dev.platform,
-        "date": date,
-        "config": C.to_dict(base),
-        "rows": rows,
-    }
-    os.makedirs(args.out, exist_ok=True)
-    path = os.path.join(args.out, f"train-{dev.platform}-{date}{args.suffix}.json")
-    with open(path, "w") as f:
-        json.dump(out, f, indent=1)
     print("wrote", path)
 
 
