@@ -35,35 +35,9 @@ KEYS = {
 
 
 def _parse(argv: list[str]) -> tuple[list[str], dict]:
-    dirs, opts = [], {}
-    for a in argv:
-        if "=" not in a:
-            dirs.append(a)
-            continue
-        k, v = a.split("=", 1)
-        if k not in KEYS:
-            import difflib
+    from mjx_dreamer.config import parse_script_args
 
-            hint = difflib.get_close_matches(k, KEYS, n=1)
-            raise ValueError(
-                f"unknown key {k!r}"
-                + (f"; did you mean {hint[0]!r}?" if hint else "")
-                + " (see --help)"
-            )
-        tp = KEYS[k]
-        if tp is bool:
-            if v.lower() not in ("1", "true", "yes", "on", "0", "false", "no", "off"):
-                raise ValueError(f"{k}={v!r} is not a bool (true/false)")
-            opts[k] = v.lower() in ("1", "true", "yes", "on")
-        elif tp is int:
-            try:
-                opts[k] = int(v.replace("_", ""))
-            except ValueError:
-                raise ValueError(f"{k}={v!r} is not an integer") from None
-        else:
-            opts[k] = v
-    if not dirs:
-        raise ValueError("give at least one run directory (see python dream.py --help)")
+    dirs, opts = parse_script_args(argv, KEYS, "dream.py")
     for d in dirs:
         if not os.path.isdir(d):
             raise ValueError(f"{d} is not a directory")

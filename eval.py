@@ -11,29 +11,10 @@ import sys
 KEYS = {"episodes": int, "deterministic": bool, "random": bool, "seed": int}
 
 
-def _parse(argv):
-    dirs, opts = [], {}
-    for a in argv:
-        if "=" not in a:
-            dirs.append(a)
-            continue
-        k, v = a.split("=", 1)
-        k = k.removeprefix("eval.")
-        if k not in KEYS:
-            import difflib
+def _parse(argv: list[str]) -> tuple[list[str], dict]:
+    from mjx_dreamer.config import parse_script_args
 
-            hint = difflib.get_close_matches(k, KEYS, n=1)
-            raise ValueError(
-                f"unknown eval key {k!r}"
-                + (f"; did you mean {hint[0]!r}?" if hint else "")
-            )
-        if KEYS[k] is bool:
-            opts[k] = v.lower() in ("1", "true", "yes", "on")
-        else:
-            opts[k] = int(v.replace("_", ""))
-    if not dirs:
-        raise ValueError("give at least one run directory (see python eval.py --help)")
-    return dirs, opts
+    return parse_script_args(argv, KEYS, "eval.py", prefix="eval.")
 
 
 def main(argv: list[str]) -> int:
@@ -44,12 +25,11 @@ def main(argv: list[str]) -> int:
         from mjx_dreamer import report
 
         return report.main(argv[1:]) or 0
+    from mjx_dreamer import eval_run, io
+
     try:
         dirs, opts = _parse(argv)
-        from mjx_dreamer import eval_run, io
-
         io.enable_compile_cache()
-
         for d in dirs:
             info = eval_run.evaluate_run(
                 d,

@@ -254,6 +254,31 @@ def _coerce(key: str, raw: str, tp):
     raise ConfigError(f"cannot parse {key}={raw!r}")
 
 
+def parse_script_args(
+    argv: list[str], keys: dict[str, type], script: str, prefix: str = ""
+) -> tuple[list[str], dict]:
+    """Split `<dir> ... key=value ...` into (dirs, typed options) for eval/dream scripts."""
+    dirs, opts = [], {}
+    for arg in argv:
+        if "=" not in arg:
+            dirs.append(arg)
+            continue
+        key, raw = arg.split("=", 1)
+        key = key.removeprefix(prefix)
+        if key not in keys:
+            hint = difflib.get_close_matches(key, keys, n=1)
+            extra = f"; did you mean {hint[0]!r}?" if hint else ""
+            raise ConfigError(
+                f"unknown key {key!r}{extra} (see python {script} --help)"
+            )
+        opts[key] = _coerce(key, raw, keys[key])
+    if not dirs:
+        raise ConfigError(
+            f"give at least one run directory (see python {script} --help)"
+        )
+    return dirs, opts
+
+
 def all_keys(cls=Config, prefix: str = "") -> list[str]:
     """Every dotted leaf key of the config tree (for --help and suggestions)."""
     keys = []
