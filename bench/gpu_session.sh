@@ -17,10 +17,10 @@ for step in "$@"; do
     train) timeout 280 python3 bench/train.py --agents 1,10,40 --chunks 2 --suffix=-paper --out "$OUT" ;;
     trainw) timeout 240 python3 bench/train.py --agents 1,10 --chunks 2 --suffix=-walker --out "$OUT" env=walker ;;
     eval) timeout 200 python3 bench/eval.py --env walker --agents 1,10 --episodes 50 --out "$OUT" ;;
-    cartpole*) # cartpole:<seconds>: train/resume the paper-config hidden CartPole run
+    cartpole*) # cartpole:<seconds>: train/resume the paper-config hidden CartPole run (3 seeds)
       secs="${step#cartpole:}"; d=runs/gpu-cartpole-hidden
       if [ -f "$d/config.json" ]; then args="resume=$d"; else
-        args="env=cartpole mode=hidden setting=dual seeds=0 run_dir=$d"; fi
+        args="env=cartpole mode=hidden setting=dual seeds=0,42,1337 train.checkpoint_every=2 run_dir=$d"; fi
       timeout "$secs" python3 train.py $args progress=false
       cp "$d/metrics.jsonl" "$OUT/cartpole-metrics.jsonl" ;;
   esac
