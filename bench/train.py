@@ -15,6 +15,9 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from mjx_dreamer.sharding import use_host_devices  # noqa: E402
+
+use_host_devices()  # before jax: on a CPU, one XLA device per core
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -40,8 +43,10 @@ def update_flops(program, runner, cfg) -> float | None:
     return float(cost.get("flops", 0.0)) if cost else None
 
 
-def measure(base: C.Config, agents: int, chunks: int) -> dict:
-    cfg = dataclasses.replace(base, seeds=tuple(range(agents)), progress=False)
+def measure(base: C.Config, agents: int, chunks: int, devices: int) -> dict:
+    cfg = dataclasses.replace(
+        base, seeds=tuple(range(agents)), progress=False, devices=devices
+    )
     env = envs.make(
         cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal
     )
@@ -64,6 +69,7 @@ def measure(base: C.Config, agents: int, chunks: int) -> dict:
     assert np.isfinite(np.asarray(m["wm/loss"])).all()
     return {
         "agents": agents,
+        "devices": 1 if program.mesh is None else program.mesh.size,
         "chunk_seconds": dt,
         "first_chunk_seconds": compile_s,
         "updates_per_s_per_agent": updates / dt,
@@ -77,25 +83,32 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--agents", default="1,10,40")
     ap.add_argument("--chunks", type=int, default=2)
+    ap.add_argument(
+        "--devices", default="0", help="device counts to compare, e.g. 1,2 (0 = all)"
+    )
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     ap.add_argument("--suffix", default="", help="appended to the JSON file name")
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args()
     base = C.parse(["train.chunk_iters=8", *args.overrides])
     dev = jax.devices()[0]
-    rows = [measure(base, int(g), args.chunks) for g in args.agents.split(",")]
+    rows = [
+        measure(base, int(g), args.chunks, int(d))
+        for d in args.devices.split(",")
+        for g in args.agents.split(",")
+    ]
     one = rows[0]
     kind = dev.device_kind
     peak = next((v for k, v in PEAK_TFLOPS.items() if k in kind), None)
     print(f"device: {kind}  config: {' '.join(args.overrides) or 'paper'}")
     print(
-        f"{'agents':>6} {'upd/s/agent':>12} {'upd/s total':>12} {'env st/s':>10} "
+        f"{'agents':>6} {'dev':>4} {'upd/s/agent':>12} {'upd/s total':>12} {'env st/s':>10} "
         f"{'chunk s':>8} {'wall x vs 1':>11}"
     )
     for r in rows:
         r["wall_ratio_vs_1"] = r["chunk_seconds"] / one["chunk_seconds"]
         print(
-            f"{r['agents']:>6} {r['updates_per_s_per_agent']:>12.2f} "
+            f"{r['agents']:>6} {r['devices']:>4} {r['updates_per_s_per_agent']:>12.2f} "
             f"{r['updates_per_s_total']:>12.2f} {r['env_steps_per_s_total']:>10.1f} "
             f"{r['chunk_seconds']:>8.2f} {r['wall_ratio_vs_1']:>11.2f}"
         )

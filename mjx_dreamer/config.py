@@ -109,6 +109,7 @@ class Config:
     mode: Literal["default", "hidden", "concat", "crssm"] = "crssm"
     setting: tuple[str, ...] = ("dual",)  # several = agents batched in one program
     seeds: tuple[int, ...] = (0,)
+    devices: int = 0  # devices the agent axis is split over; 0 = all visible
     run_dir: str = ""
     resume: str = ""
     progress: bool = True

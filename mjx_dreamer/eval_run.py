@@ -13,6 +13,7 @@ import envs
 from mjx_dreamer import config as C
 from mjx_dreamer import io
 from mjx_dreamer.evaluate import make_evaluate
+from mjx_dreamer.sharding import agent_mesh
 from mjx_dreamer.train_loop import agent_specs, make_program, training_pools
 
 EVAL_FILE = "eval.jsonl"
@@ -84,7 +85,9 @@ def evaluate_run(
         contexts = np.broadcast_to(grid, (len(specs), *grid.shape))  # [G, 84, C]
     key = jax.random.PRNGKey(seed)
     keys = jax.random.split(key, len(specs))
-    evaluate = make_evaluate(env, program.agent, episodes, deterministic)
+    evaluate = make_evaluate(
+        env, program.agent, episodes, deterministic, mesh=program.mesh
+    )
     t0 = time.time()
     out = jax.device_get(evaluate(runner.agent, contexts, keys))
     seconds = time.time() - t0
@@ -131,7 +134,10 @@ def _random_rows(cfg, env, program, runner, specs, grid, episodes, seed, grid_in
     keys = np.stack(
         [np.asarray(jax.random.fold_in(jax.random.PRNGKey(seed), s)) for s in seeds]
     )
-    evaluate = make_evaluate(env, program.agent, episodes, random_policy=True)
+    mesh = agent_mesh(len(seeds), cfg.devices)
+    evaluate = make_evaluate(
+        env, program.agent, episodes, random_policy=True, mesh=mesh
+    )
     ctx = np.broadcast_to(contexts, (len(seeds), *contexts.shape))
     out = jax.device_get(evaluate(first, ctx, keys))
     rows = []

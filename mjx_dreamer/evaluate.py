@@ -9,6 +9,7 @@ import jax.numpy as jnp
 
 from envs.base import Env
 from mjx_dreamer.agent import Agent, AgentState
+from mjx_dreamer.sharding import over_agents
 
 Array = jax.Array
 
@@ -25,10 +26,12 @@ def make_evaluate(
     deterministic: bool = False,
     random_policy: bool = False,
     steps: int | None = None,
+    mesh=None,
 ):
     """Build jitted evaluate(states[G], contexts[G, K, C], keys[G, 2]) -> EvalOut.
 
     `steps` caps the scan (default: the whole episode); unfinished episodes report 0.
+    `mesh` (sharding.agent_mesh) splits the agents over devices.
     """
     # The reset row is given; episode_length steps reach the time limit.
     steps = steps or env.episode_length
@@ -73,4 +76,4 @@ def make_evaluate(
         shape = (num_contexts, episodes)
         return EvalOut(ret.reshape(shape), length.reshape(shape))
 
-    return jax.jit(jax.vmap(one_agent))
+    return over_agents(one_agent, mesh)

@@ -12,6 +12,7 @@ from envs.base import Env, EnvState
 from mjx_dreamer import replay as rb
 from mjx_dreamer.agent import Agent, AgentState, PolicyCarry, make_agent
 from mjx_dreamer.config import Config
+from mjx_dreamer.sharding import agent_mesh, over_agents
 
 Array = jax.Array
 
@@ -31,6 +32,7 @@ class Program(NamedTuple):
     """What the host loop needs: the agent record and the jitted chunks."""
 
     agent: Agent
+    mesh: Any  # jax Mesh over the agent axis, or None on one device
     init: Any  # (keys[G, 2], pools[G, P, C]) -> Runner with leading G
     prefill: Any  # Runner -> (Runner, metrics); random policy, no updates
     train_chunk: Any  # Runner -> (Runner, metrics); policy actions + updates
@@ -188,11 +190,13 @@ def make_program(cfg: Config, env: Env) -> Program:
     def train_body(runner: Runner) -> tuple[Runner, dict]:
         return jax.lax.scan(block, runner, None, blocks_per_chunk)
 
+    mesh = agent_mesh(len(agent_specs(cfg, env.contexts)), cfg.devices)
     return Program(
         agent=agent,
-        init=jax.jit(jax.vmap(init)),
-        prefill=jax.jit(jax.vmap(prefill_body), donate_argnums=0),
-        train_chunk=jax.jit(jax.vmap(train_body), donate_argnums=0),
+        mesh=mesh,
+        init=over_agents(init, mesh),
+        prefill=over_agents(prefill_body, mesh, donate=True),
+        train_chunk=over_agents(train_body, mesh, donate=True),
     )
 
 
