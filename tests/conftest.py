@@ -1,8 +1,14 @@
-"""Test setup: CPU only, a persistent compilation cache (walker jits are 5-20 s)."""
+"""Test setup: CPU only, two XLA host devices as the CLI uses on 2 cores, a persistent
+compilation cache (walker jits are 5-20 s)."""
 
 import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# As train.py does on a 2-core machine: 2-agent batches in the tests run sharded.
+if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
+    )
 
 import jax  # noqa: E402
 

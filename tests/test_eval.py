@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 
+import jax
 import numpy as np
 import pytest
 
@@ -135,3 +136,24 @@ def test_expert_set_is_twenty_contexts_per_seed():
     contexts = {s.context for s in specs}
     assert len(contexts) == 20 and (9.81, 1.0) in contexts and (17.64, 0.3) in contexts
     assert [s.seed for s in specs[:20]] == [0] * 20
+
+
+def test_sharded_evaluation_equals_one_device(run_dir):
+    from mjx_dreamer.evaluate import make_evaluate
+
+    cfg, env, program, runner, _ = eval_run.load_run(run_dir)
+    assert program.mesh is not None and program.mesh.size == 2  # conftest: 2 devices
+    grid = np.asarray(env.contexts.grid()[0][:6], np.float32)
+    contexts = np.broadcast_to(grid, (2, *grid.shape))
+    keys = np.stack([np.asarray(jax.random.PRNGKey(s)) for s in (3, 4)])
+    outs = [
+        jax.device_get(
+            make_evaluate(env, program.agent, 2, steps=60, mesh=mesh)(
+                runner.agent, contexts, keys
+            )
+        )
+        for mesh in (program.mesh, None)
+    ]
+    np.testing.assert_array_equal(outs[0].lengths, outs[1].lengths)
+    np.testing.assert_allclose(outs[0].returns, outs[1].returns, atol=1e-5)
+    assert outs[0].lengths.shape == (2, 6, 2)

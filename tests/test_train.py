@@ -91,6 +91,23 @@ def test_agent_in_batch_equals_agent_alone(full_run, tmp_path):
     assert worst < 1e-4, worst
 
 
+def test_sharded_run_equals_one_device_run(full_run, tmp_path):
+    # conftest exposes 2 XLA host devices: the 2-agent full_run was split over them.
+    assert io.read_jsonl(os.path.join(full_run, "metrics.jsonl"))[0]["devices"] == 2
+    one = _train(
+        tmp_path, "one", [f"steps={PREFILL + 3 * CHUNK}", "seeds=0,42", "devices=1"]
+    )
+    assert io.read_jsonl(os.path.join(one, "metrics.jsonl"))[0]["devices"] == 1
+    a, meta_a = _leaves(full_run)
+    b, meta_b = _leaves(one)
+    assert meta_a == meta_b and a.keys() == b.keys()
+    for k in a:
+        if np.issubdtype(a[k].dtype, np.floating):
+            np.testing.assert_allclose(a[k], b[k], atol=1e-4, err_msg=f"leaf {k}")
+        else:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=f"leaf {k}")
+
+
 def test_planted_nan_stops_and_keeps_last_good_checkpoint(tmp_path):
     with pytest.raises(trainer.NonFiniteError, match="non-finite loss"):
         _train(

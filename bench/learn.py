@@ -1,0 +1,103 @@
+"""Return against wall time for several presets: each runs train.py for a wall budget.
+
+    python bench/learn.py --name cartpole-cpu --minutes 10 --target 475 \
+        --preset "cpu: env=cartpole mode=default setting=default model=cpu steps=60000" \
+        --preset "..."
+
+Each preset is `label: key=value ...` (train.py arguments). It runs in its own process,
+is stopped after --minutes, and its metrics.jsonl gives the curve (cumulative chunk
+wall time incl. compile, env steps, mean training-episode return). Prints a table and
+writes bench/results/learn-<name>-<platform>-<date>.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from bench.common import write_result  # noqa: E402
+from mjx_dreamer import io  # noqa: E402
+
+
+def curve(run_dir: str) -> list[dict]:
+    """[(wall s, env steps, mean return)] per chunk from a run's metrics.jsonl."""
+    path = os.path.join(run_dir, "metrics.jsonl")
+    rows = io.read_jsonl(path) if os.path.exists(path) else []
+    wall, out = 0.0, []
+    for r in rows:
+        wall += r["time"]
+        out.append(
+            {"wall_s": wall, "env_steps": r["env_steps"], "return": r.get("env/return")}
+        )
+    return out
+
+
+def first_reaching(points: list[dict], target: float) -> dict | None:
+    return next((p for p in points if (p["return"] or 0.0) >= target), None)
+
+
+def run_preset(label: str, args: list[str], minutes: float, out_dir: str) -> dict:
+    run_dir = os.path.join(out_dir, label)
+    cmd = [sys.executable, "train.py", *args, f"run_dir={run_dir}", "progress=false"]
+    t0 = time.time()
+    try:
+        proc = subprocess.run(
+            cmd, cwd=ROOT, timeout=minutes * 60, capture_output=True, text=True
+        )
+        status = "finished" if proc.returncode == 0 else f"exit {proc.returncode}"
+        if proc.returncode:
+            print(proc.stderr[-2000:], file=sys.stderr)
+    except subprocess.TimeoutExpired:
+        status = "stopped at the wall budget"
+    return {
+        "label": label,
+        "args": args,
+        "status": status,
+        "process_seconds": time.time() - t0,
+        "curve": curve(run_dir),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--name", required=True)
+    ap.add_argument("--minutes", type=float, default=10.0)
+    ap.add_argument("--target", type=float, default=475.0)
+    ap.add_argument("--preset", action="append", required=True, help="'label: k=v ...'")
+    ap.add_argument("--runs", default=os.path.join(ROOT, "runs", "learn"))
+    ap.add_argument("--out", default=os.path.join(ROOT, "bench", "results"))
+    args = ap.parse_args()
+    results = []
+    for spec in args.preset:
+        label, _, rest = spec.partition(":")
+        results.append(run_preset(label.strip(), rest.split(), args.minutes, args.runs))
+    print(
+        f"{'preset':>14} {'best':>7} {'final':>7} {'target at (s, steps)':>22}  status"
+    )
+    for r in results:
+        pts = [p for p in r["curve"] if p["return"] is not None]
+        best = max((p["return"] for p in pts), default=float("nan"))
+        final = pts[-1]["return"] if pts else float("nan")
+        hit = first_reaching(pts, args.target)
+        r["target_reached"] = hit
+        at = f"{hit['wall_s']:.0f} s, {hit['env_steps']}" if hit else "not reached"
+        print(f"{r['label']:>14} {best:>7.1f} {final:>7.1f} {at:>22}  {r['status']}")
+    import jax
+
+    path = write_result(
+        args.out,
+        f"learn-{args.name}",
+        jax.devices()[0],
+        {"minutes": args.minutes, "target": args.target, "presets": results},
+    )
+    print("wrote", path)
+
+
+if __name__ == "__main__":
+    main()
