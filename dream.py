@@ -53,6 +53,9 @@ def main(argv: list[str]) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    from mjx_dreamer.sharding import use_host_devices
+
+    use_host_devices()  # before jax starts: one XLA CPU device per core
     from mjx_dreamer import dreams, io
 
     io.enable_compile_cache()

@@ -25,6 +25,9 @@ def main(argv: list[str]) -> int:
         from mjx_dreamer import report
 
         return report.main(argv[1:]) or 0
+    from mjx_dreamer.sharding import use_host_devices
+
+    use_host_devices()  # before jax starts: one XLA CPU device per core
     from mjx_dreamer import eval_run, io
 
     try:
