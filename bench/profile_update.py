@@ -1,0 +1,121 @@
+"""Where one training update's time goes: world model, actor-critic, env iteration.
+
+    python bench/profile_update.py --agents 1,10 [key=value ...]
+
+Times, for G vmapped agents (after compile): the world-model loss + gradient, the
+imagination actor loss + gradient, the whole update, one env iteration (act + step),
+and the replay sample. Prints a table and writes bench/results/profile-<platform>-<date>.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from mjx_dreamer.sharding import use_host_devices  # noqa: E402
+
+use_host_devices()
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+import envs  # noqa: E402
+from bench.common import write_result  # noqa: E402
+from mjx_dreamer import config as C  # noqa: E402
+from mjx_dreamer import replay as rb  # noqa: E402
+from mjx_dreamer.sharding import agent_mesh, over_agents  # noqa: E402
+from mjx_dreamer.train_loop import make_program, training_pools  # noqa: E402
+
+
+def timeit(fn, *args, repeats: int) -> float:
+    jax.block_until_ready(fn(*args))  # compile
+    t0 = time.time()
+    for _ in range(repeats):
+        out = fn(*args)
+    jax.block_until_ready(out)
+    return (time.time() - t0) / repeats
+
+
+def profile(base: C.Config, agents: int, repeats: int) -> dict:
+    cfg = dataclasses.replace(base, seeds=tuple(range(agents)), progress=False)
+    env = envs.make(cfg.env.name, cfg.env.obs, cfg.env.dynamics)
+    program = make_program(cfg, env)
+    agent, t = program.agent, cfg.train
+    keys, pools = training_pools(cfg, env)
+    runner = program.prefill(program.init(keys, pools))[0]
+    mesh = agent_mesh(agents, cfg.devices)
+
+    def sample(replay, key):
+        return rb.sample(replay, key, t.batch, t.length)
+
+    def wm_grad(state, batch, key):
+        return jax.grad(lambda p: agent.wm.loss(p, batch, key)[0])(state.wm)
+
+    def update(state, batch, key):
+        return agent.update(state, batch, key)[0]
+
+    def actor_grad(state, batch, key):
+        post = agent.wm.observe(state.wm, batch, key)
+        flat = lambda x: jax.lax.stop_gradient(x).reshape((-1,) + x.shape[2:])
+        start = jax.tree.map(flat, post)
+        ctx = flat(batch.context)
+        n0 = jnp.ones(ctx.shape[:1])
+        f = lambda a: agent.behavior.actor_loss(
+            a,
+            state.wm,
+            state.critic,
+            start,
+            ctx,
+            n0,
+            state.retnorm_lo,
+            state.retnorm_hi,
+            key,
+        )[0]
+        return jax.grad(f)(state.actor)
+
+    def observe_only(state, batch, key):
+        return agent.wm.observe(state.wm, batch, key)
+
+    ks = jax.random.split(jax.random.PRNGKey(0), agents)
+    batch = over_agents(sample, mesh)(runner.replay, ks)
+    row = {"agents": agents}
+    for name, fn, args in [
+        ("sample", sample, (runner.replay, ks)),
+        ("wm_observe", observe_only, (runner.agent, batch, ks)),
+        ("wm_loss_grad", wm_grad, (runner.agent, batch, ks)),
+        ("actor_loss_grad", actor_grad, (runner.agent, batch, ks)),
+        ("update", update, (runner.agent, batch, ks)),
+    ]:
+        row[name + "_ms"] = 1e3 * timeit(over_agents(fn, mesh), *args, repeats=repeats)
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--agents", default="1,10")
+    ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    ap.add_argument("--suffix", default="")
+    ap.add_argument("overrides", nargs="*")
+    args = ap.parse_args()
+    base = C.parse(args.overrides)
+    rows = [profile(base, int(g), args.repeats) for g in args.agents.split(",")]
+    cols = [k for k in rows[0] if k.endswith("_ms")]
+    print("agents " + " ".join(f"{c[:-3]:>16}" for c in cols) + "   (ms per call)")
+    for r in rows:
+        print(f"{r['agents']:>6} " + " ".join(f"{r[c]:>16.1f}" for c in cols))
+    path = write_result(
+        args.out,
+        f"profile{args.suffix}",
+        jax.devices()[0],
+        {"config": C.to_dict(base), "rows": rows},
+    )
+    print("wrote", path)
+
+
+if __name__ == "__main__":
+    main()

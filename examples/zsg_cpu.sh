@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# The zero-shot study at CPU scale: featurized CartPole, the gravity (single_0) and
+# pole-length (single_1) settings, all four modes, 5 seeds each, experts (one seed per
+# expert context) and random baselines, evaluated on the 84-context grid (50 episodes)
+# and scored like the paper (rliable IQM, 95% stratified-bootstrap CIs).
+#   bash examples/zsg_cpu.sh [out_dir] [train.py overrides ...]
+# Defaults: the model=cpu preset at its default budget. Several hours on 2 cores at
+# the full budget; pass e.g. steps=8000 for a shorter study.
+set -euo pipefail
+out=${1:-runs/zsg-cpu}
+shift || true
+common="env=cartpole model=cpu seeds=0,42,1337,13,71 progress=false $*"
+python train.py $common mode=default setting=default run_dir="$out/default"
+for m in hidden concat crssm; do
+  python train.py $common mode=$m setting=single_0,single_1 run_dir="$out/$m"
+done
+python train.py $common mode=hidden setting=experts seeds=0 run_dir="$out/experts"
+for d in default hidden concat crssm experts; do
+  python eval.py "$out/$d" episodes=50
+done
+python eval.py report "$out"/default "$out"/hidden "$out"/concat "$out"/crssm \
+  "$out"/experts out="$out/report"
+echo "report: $out/report/table.md"
