@@ -60,6 +60,23 @@ def test_twohot_roundtrip_and_loss():
     np.testing.assert_allclose(loss, ref_loss, rtol=1e-5)
 
 
+def test_twohot_log_prob_gather_equals_dense_encoding():
+    # The loss gathers two bins; check it against the dense twohot at bin edges too.
+    bins = dists.twohot_bins(255)
+    rng = np.random.default_rng(1)
+    y = np.concatenate([np.asarray(bins), rng.normal(0, 8, 500), [-25.0, 25.0]])
+    raw = np.asarray(symexp(jnp.asarray(y, jnp.float32)))
+    logits = jax.random.normal(jax.random.PRNGKey(2), (len(raw), 255))
+    dense = lambda lg: (
+        dists.twohot_encode(symlog(jnp.asarray(raw)), bins) * jax.nn.log_softmax(lg)
+    ).sum(-1)
+    fast = lambda lg: dists.twohot_log_prob(lg, jnp.asarray(raw), bins)
+    np.testing.assert_allclose(fast(logits), dense(logits), rtol=1e-5, atol=1e-5)
+    g_fast = jax.grad(lambda lg: fast(lg).sum())(logits)
+    g_dense = jax.grad(lambda lg: dense(lg).sum())(logits)
+    np.testing.assert_allclose(g_fast, g_dense, atol=1e-6)
+
+
 def test_lambda_return_matches_loop():
     H, M, gamma, lam = 6, 3, 0.99, 0.95
     rng = np.random.default_rng(0)
