@@ -1,10 +1,10 @@
-"""Where one training update's time goes: world model, actor-critic, env iteration.
+"""Where one training update's time goes: world model, imagination, heads, actor-critic.
 
     python bench/profile_update.py --agents 1,10 [key=value ...]
 
-Times, for G vmapped agents (after compile): the world-model loss + gradient, the
-imagination actor loss + gradient, the whole update, one env iteration (act + step),
-and the replay sample. Prints a table and writes bench/results/profile-<platform>-<date>.json.
+Times, for G vmapped agents (after compile): the replay sample, the posterior scan, the
+world-model loss + gradient, the imagination rollout alone and with its reward /
+continue / value heads, the actor loss + gradient, and the whole update. Prints a table and writes bench/results/profile-<platform>-<date>.json.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ import jax.numpy as jnp  # noqa: E402
 import envs  # noqa: E402
 from bench.common import write_result  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
+from mjx_dreamer import dists  # noqa: E402
 from mjx_dreamer import replay as rb  # noqa: E402
 from mjx_dreamer.sharding import agent_mesh, over_agents  # noqa: E402
 from mjx_dreamer.train_loop import make_program, training_pools  # noqa: E402
@@ -44,7 +45,7 @@ def profile(base: C.Config, agents: int, repeats: int) -> dict:
     cfg = dataclasses.replace(base, seeds=tuple(range(agents)), progress=False)
     env = envs.make(cfg.env.name, cfg.env.obs, cfg.env.dynamics)
     program = make_program(cfg, env)
-    agent, t = program.agent, cfg.train
+    agent, t, H = program.agent, cfg.train, cfg.model.horizon
     keys, pools = training_pools(cfg, env)
     runner = program.prefill(program.init(keys, pools))[0]
     mesh = agent_mesh(agents, cfg.devices)
@@ -80,6 +81,24 @@ def profile(base: C.Config, agents: int, repeats: int) -> dict:
     def observe_only(state, batch, key):
         return agent.wm.observe(state.wm, batch, key)
 
+    def imagine(state, batch, key, heads=False):
+        post = agent.wm.observe(state.wm, batch, key)
+        flat = lambda x: x.reshape((-1,) + x.shape[2:])
+        start, ctx = jax.tree.map(flat, post), flat(batch.context)
+        feats = lambda s: agent.wm.features(s, ctx)
+        act = lambda s, k: dists.action_sample(
+            agent.behavior.policy(state.actor, feats(s)), k
+        )
+        states, _ = agent.wm.imagine(state.wm, start, act, ctx, H, key)
+        if not heads:
+            return states
+        c = jnp.broadcast_to(ctx, (H + 1,) + ctx.shape)
+        return (
+            agent.wm.reward(state.wm, states, c),
+            agent.wm.cont(state.wm, states, c),
+            agent.behavior.value(state.critic, agent.wm.features(states, c)),
+        )
+
     ks = jax.random.split(jax.random.PRNGKey(0), agents)
     batch = over_agents(sample, mesh)(runner.replay, ks)
     row = {"agents": agents}
@@ -87,6 +106,12 @@ def profile(base: C.Config, agents: int, repeats: int) -> dict:
         ("sample", sample, (runner.replay, ks)),
         ("wm_observe", observe_only, (runner.agent, batch, ks)),
         ("wm_loss_grad", wm_grad, (runner.agent, batch, ks)),
+        ("observe_imagine", imagine, (runner.agent, batch, ks)),
+        (
+            "+reward_cont_value",
+            lambda *a: imagine(*a, heads=True),
+            (runner.agent, batch, ks),
+        ),
         ("actor_loss_grad", actor_grad, (runner.agent, batch, ks)),
         ("update", update, (runner.agent, batch, ks)),
     ]:
