@@ -184,6 +184,10 @@ PRESETS: dict[str, dict[str, object]] = {
             model_lr=3e-4,
             actor_lr=1e-4,
             critic_lr=1e-4,
+            # 63 twohot bins, not 255: the 255-wide reward/critic outputs over every
+            # imagined step were half of the update on a CPU; 63 bins doubled updates/s
+            # and learned faster per wall second (bench/results/learn-cartpole-*).
+            bins=63,
         ),
     },
     "train": {
@@ -200,7 +204,7 @@ PRESETS: dict[str, dict[str, object]] = {
         "cpu": TrainConfig(
             batch=8,
             length=32,
-            train_ratio=64.0,
+            train_ratio=128.0,  # measured best of 32 / 64 / 128 per wall second
             prefill=256,
             chunk_iters=250,
             steps=12_000,
