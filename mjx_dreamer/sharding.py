@@ -19,7 +19,7 @@ HOST_FLAG = "--xla_force_host_platform_device_count"
 
 
 def use_host_devices(count: int | None = None) -> None:
-    """Before jax is imported: expose `count` (default: all cores) XLA CPU devices.
+    """Before jax's first device query: expose `count` (default: all cores) CPU devices.
 
     On a CPU the agent axis can then be split over the cores (one XLA device each);
     GPU runs are unaffected. A flag the user already set in XLA_FLAGS wins.
