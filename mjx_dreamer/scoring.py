@@ -375,12 +375,25 @@ def summarize(
                 mats = {m: x for m, x in mats.items() if x.size}
                 tags = dict(env=e, obs=o, setting=s, region=r)
                 out["poi"] += _poi_records(mats, reps, seed, True, **tags)
+            # Every method is aggregated over the same (env, setting) blocks, so the
+            # POI compares like with like: the default agent is scored in every
+            # setting, the others only in those they were trained in.
+            have = [
+                {
+                    (k[0], k[2])
+                    for k, c in comps.items()
+                    if k[1] == o and k[3] == m and k[0] in normed
+                    if c.region_scores(r).size
+                }
+                for m in METHODS
+            ]
+            common = set.intersection(*[h for h in have if h] or [set()])
             mats = {}
             for m in METHODS:
                 blocks = [
                     c.region_scores(r)
                     for k, c in comps.items()
-                    if k[1] == o and k[3] == m and k[0] in normed
+                    if k[1] == o and k[3] == m and (k[0], k[2]) in common
                 ]
                 if (x := aggregate_matrix(blocks, drop_seed_index)).size:
                     mats[m] = x

@@ -58,6 +58,7 @@ def write_runs(
     seeds=(0, 42, 3),
     methods=tuple(QUALITY),
     experts=True,
+    settings=scoring.COMPARISONS,
 ):
     """Run dirs like eval_run.py writes: agent rows + random rows; expert runs."""
     rng = np.random.default_rng(0)
@@ -66,7 +67,7 @@ def write_runs(
         uniq = list(dict.fromkeys(SPACES[env].experts))
         for o in obs:
             for m in methods:
-                for s in ["default"] if m == "default" else scoring.COMPARISONS:
+                for s in ["default"] if m == "default" else settings:
                     for seed in seeds:
                         d = os.path.join(root, f"{env}_{o}_{m}_{s}", str(seed))
                         os.makedirs(d)
@@ -220,4 +221,29 @@ def test_report_raw_single_seed_missing_methods(tmp_path):
     assert res["poi"] == [] and res["aggregate_poi"] == []
     assert os.path.exists(out / "aggregate_iqm.png") and not os.path.exists(
         out / "poi.png"
+    )
+
+
+def test_aggregate_uses_the_same_settings_for_every_method(tmp_path):
+    # Runs in two of the three settings: the default agent is scored in all three, but
+    # the aggregate (and its POI) must cover the same contexts for every method.
+    runs, out = tmp_path / "runs", tmp_path / "out"
+    write_runs(
+        str(runs),
+        obs=("features",),
+        seeds=(0, 42, 3),
+        methods=("default", "crssm"),
+        settings=("single_0", "single_1"),
+    )
+    assert report.main([str(runs), f"out={out}", "reps=20"]) == 0
+    res = json.loads((out / "scores.json").read_text())
+    both = 0
+    for region in scoring.REGIONS:  # I+E exists only in dual, where crssm has no runs
+        agg = {a["method"]: a for a in res["aggregate"] if a["region"] == region}
+        if "crssm" in agg:
+            assert agg["default"]["contexts"] == agg["crssm"]["contexts"]
+            both += 1
+    assert both == 2
+    assert res["aggregate_poi"] and all(
+        0.0 <= p["poi"] <= 1.0 for p in res["aggregate_poi"]
     )
