@@ -29,6 +29,9 @@ def curve(run_dir: str) -> list[dict]:
     """[(wall s, env steps, mean return)] per chunk from a run's metrics.jsonl."""
     path = os.path.join(run_dir, "metrics.jsonl")
     rows = io.read_jsonl(path) if os.path.exists(path) else []
+    # A run dir reused by a fresh run gets appended to: keep only the last run.
+    starts = [i for i, r in enumerate(rows) if r.get("phase") == "prefill"]
+    rows = rows[starts[-1] :] if starts else rows
     wall, out = 0.0, []
     for r in rows:
         wall += r["time"]
@@ -76,7 +79,8 @@ def main() -> None:
     results = []
     for spec in args.preset:
         label, _, rest = spec.partition(":")
-        results.append(run_preset(label.strip(), rest.split(), args.minutes, args.runs))
+        runs = os.path.join(args.runs, args.name)  # labels may repeat across studies
+        results.append(run_preset(label.strip(), rest.split(), args.minutes, runs))
     print(
         f"{'preset':>14} {'best':>7} {'final':>7} {'target at (s, steps)':>22}  status"
     )
