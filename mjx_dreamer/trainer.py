@@ -126,6 +126,12 @@ def _progress(cfg: C.Config, start: int):
 def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
     """Train every agent of cfg to cfg.total_steps env steps; returns the run dir."""
     run_dir = cfg.run_dir or default_run_dir(cfg)
+    if not cfg.resume and os.path.exists(os.path.join(run_dir, io.CHECKPOINT)):
+        # A fresh run would append to its metrics and replace its checkpoint.
+        raise C.ConfigError(
+            f"run_dir={run_dir} already holds a run: pass resume={run_dir} to continue "
+            "it, or choose another run_dir"
+        )
     os.makedirs(run_dir, exist_ok=True)
     io.atomic_write(os.path.join(run_dir, "config.json"), C.dumps(cfg).encode())
     env = envs.make(

@@ -136,6 +136,12 @@ def test_cli_errors_are_one_line(tmp_path):
     assert r.returncode != 0 and "non-physical context" in r.stderr
     r = _cli(f"resume={tmp_path}")
     assert r.returncode != 0 and "no config.json" in r.stderr
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / io.CHECKPOINT).write_bytes(b"a run")
+    r = _cli(f"run_dir={tmp_path / 'old'}", "model=debug")
+    assert r.returncode != 0 and "already holds a run" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert (tmp_path / "old" / io.CHECKPOINT).read_bytes() == b"a run"
     r = _cli("--help")
     assert r.returncode == 0 and "model.deter" in r.stdout
 
