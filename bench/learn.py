@@ -29,9 +29,6 @@ def curve(run_dir: str) -> list[dict]:
     """[(wall s, env steps, mean return)] per chunk from a run's metrics.jsonl."""
     path = os.path.join(run_dir, "metrics.jsonl")
     rows = io.read_jsonl(path) if os.path.exists(path) else []
-    # A run dir reused by a fresh run gets appended to: keep only the last run.
-    starts = [i for i, r in enumerate(rows) if r.get("phase") == "prefill"]
-    rows = rows[starts[-1] :] if starts else rows
     wall, out = 0.0, []
     for r in rows:
         wall += r["time"]
@@ -47,6 +44,8 @@ def first_reaching(points: list[dict], target: float) -> dict | None:
 
 def run_preset(label: str, args: list[str], minutes: float, out_dir: str) -> dict:
     run_dir = os.path.join(out_dir, label)
+    if os.path.exists(run_dir):  # its curve would be an older run's
+        sys.exit(f"error: {run_dir} exists: pick another --name or remove it")
     cmd = [sys.executable, "train.py", *args, f"run_dir={run_dir}", "progress=false"]
     t0 = time.time()
     try:

@@ -4,7 +4,8 @@
 
 Times, for G vmapped agents (after compile): the replay sample, the posterior scan, the
 world-model loss + gradient, the imagination rollout alone and with its reward /
-continue / value heads, the actor loss + gradient, and the whole update. Prints a table and writes bench/results/profile-<platform>-<date>.json.
+continue / value heads, the actor loss + gradient, and the whole update. Prints a
+table and writes bench/results/profile-<platform>-<date>.json.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from bench.common import write_result  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
 from mjx_dreamer import dists  # noqa: E402
 from mjx_dreamer import replay as rb  # noqa: E402
-from mjx_dreamer.sharding import agent_mesh, over_agents  # noqa: E402
+from mjx_dreamer.sharding import over_agents  # noqa: E402
 from mjx_dreamer.train_loop import make_program, training_pools  # noqa: E402
 
 
@@ -48,7 +49,7 @@ def profile(base: C.Config, agents: int, repeats: int) -> dict:
     agent, t, H = program.agent, cfg.train, cfg.model.horizon
     keys, pools = training_pools(cfg, env)
     runner = program.prefill(program.init(keys, pools))[0]
-    mesh = agent_mesh(agents, cfg.devices)
+    mesh = program.mesh
 
     def sample(replay, key):
         return rb.sample(replay, key, t.batch, t.length)
@@ -59,11 +60,14 @@ def profile(base: C.Config, agents: int, repeats: int) -> dict:
     def update(state, batch, key):
         return agent.update(state, batch, key)[0]
 
-    def actor_grad(state, batch, key):
+    def starts(state, batch, key):
+        """Posterior of the batch, flattened to imagination starts [B*T] and contexts."""
         post = agent.wm.observe(state.wm, batch, key)
         flat = lambda x: jax.lax.stop_gradient(x).reshape((-1,) + x.shape[2:])
-        start = jax.tree.map(flat, post)
-        ctx = flat(batch.context)
+        return jax.tree.map(flat, post), flat(batch.context)
+
+    def actor_grad(state, batch, key):
+        start, ctx = starts(state, batch, key)
         n0 = jnp.ones(ctx.shape[:1])
         f = lambda a: agent.behavior.actor_loss(
             a,
@@ -78,13 +82,8 @@ def profile(base: C.Config, agents: int, repeats: int) -> dict:
         )[0]
         return jax.grad(f)(state.actor)
 
-    def observe_only(state, batch, key):
-        return agent.wm.observe(state.wm, batch, key)
-
     def imagine(state, batch, key, heads=False):
-        post = agent.wm.observe(state.wm, batch, key)
-        flat = lambda x: x.reshape((-1,) + x.shape[2:])
-        start, ctx = jax.tree.map(flat, post), flat(batch.context)
+        start, ctx = starts(state, batch, key)
         feats = lambda s: agent.wm.features(s, ctx)
         act = lambda s, k: dists.action_sample(
             agent.behavior.policy(state.actor, feats(s)), k
@@ -104,7 +103,7 @@ def profile(base: C.Config, agents: int, repeats: int) -> dict:
     row = {"agents": agents}
     for name, fn, args in [
         ("sample", sample, (runner.replay, ks)),
-        ("wm_observe", observe_only, (runner.agent, batch, ks)),
+        ("wm_observe", starts, (runner.agent, batch, ks)),
         ("wm_loss_grad", wm_grad, (runner.agent, batch, ks)),
         ("observe_imagine", imagine, (runner.agent, batch, ks)),
         (

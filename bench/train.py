@@ -69,7 +69,7 @@ def measure(base: C.Config, agents: int, chunks: int, devices: int) -> dict:
     assert np.isfinite(np.asarray(m["wm/loss"])).all()
     return {
         "agents": agents,
-        "devices": 1 if program.mesh is None else program.mesh.size,
+        "devices": program.devices,
         "chunk_seconds": dt,
         "first_chunk_seconds": compile_s,
         "updates_per_s_per_agent": updates / dt,

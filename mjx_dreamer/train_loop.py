@@ -37,6 +37,11 @@ class Program(NamedTuple):
     prefill: Any  # Runner -> (Runner, metrics); random policy, no updates
     train_chunk: Any  # Runner -> (Runner, metrics); policy actions + updates
 
+    @property
+    def devices(self) -> int:
+        """How many devices the agent axis is split over."""
+        return 1 if self.mesh is None else self.mesh.size
+
 
 def agent_key(seed_label: int) -> Array:
     """PRNG key of an agent, derived from its seed label alone (batch-independent)."""

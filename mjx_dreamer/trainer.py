@@ -159,7 +159,7 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
                 "chunk": 0,
                 "phase": "prefill",
                 "env_steps": env_steps,
-                "devices": 1 if program.mesh is None else program.mesh.size,
+                "devices": program.devices,
                 "time": time.time() - t0,
                 **means,
             }

@@ -5,10 +5,9 @@ import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # As train.py does on a 2-core machine: 2-agent batches in the tests run sharded.
-if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (
-        os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
-    )
+from mjx_dreamer.sharding import use_host_devices  # noqa: E402
+
+use_host_devices(2)
 
 import jax  # noqa: E402
 
