@@ -53,3 +53,14 @@ def context_space(name: str):
     else:
         raise ValueError(f"unknown env {name!r}; choose from {NAMES}")
     return CONTEXTS
+
+
+def max_return(name: str) -> float:
+    """Highest possible episode return of a named env: reward <= 1 per agent step."""
+    if name == "cartpole":
+        from envs.cartpole import EPISODE_LENGTH
+    elif name == "walker":
+        from envs.walker import EPISODE_LENGTH
+    else:
+        raise ValueError(f"unknown env {name!r}; choose from {NAMES}")
+    return float(EPISODE_LENGTH)

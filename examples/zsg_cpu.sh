@@ -4,8 +4,11 @@
 # expert context) and random baselines, evaluated on the 84-context grid (50 episodes)
 # and scored like the paper (rliable IQM, 95% stratified-bootstrap CIs).
 #   bash examples/zsg_cpu.sh [out_dir] [train.py overrides ...]
-# Defaults: the model=cpu preset at its default budget. Several hours on 2 cores at
-# the full budget; pass e.g. steps=8000 for a shorter study.
+# Defaults: the model=cpu preset at its default budget. EXPERTS=max (default) trains no
+# experts and normalises by CartPole's maximum return, 500, which the paper's experts
+# reach in every expert context (benchmark.md 12); EXPERTS=trained trains one seed per
+# expert context instead (about 50 more minutes on 2 cores). About 1.5 h on 2 cores with
+# EXPERTS=max; pass e.g. steps=8000 for a shorter study.
 set -euo pipefail
 out=${1:-runs/zsg-cpu}
 shift || true
@@ -14,10 +17,16 @@ python train.py $common mode=default setting=default run_dir="$out/default"
 for m in hidden concat crssm; do
   python train.py $common mode=$m setting=single_0,single_1 run_dir="$out/$m"
 done
-python train.py $common mode=hidden setting=experts seeds=0 run_dir="$out/experts"
-for d in default hidden concat crssm experts; do
-  python eval.py "$out/$d" episodes=50
+runs="$out/default $out/hidden $out/concat $out/crssm"
+if [ "${EXPERTS:-max}" = trained ]; then
+  python train.py $common mode=hidden setting=experts seeds=0 run_dir="$out/experts"
+  runs="$runs $out/experts"; expert=measured
+else
+  expert=max
+fi
+for d in $runs; do
+  python eval.py "$d" episodes=50
 done
-python eval.py report "$out"/default "$out"/hidden "$out"/concat "$out"/crssm \
-  "$out"/experts out="$out/report"
+# shellcheck disable=SC2086
+python eval.py report $runs expert=$expert out="$out/report"
 echo "report: $out/report/table.md"

@@ -1,7 +1,12 @@
 """Paper-style report from eval.jsonl files: Table 1, Fig. 2/3 plots, POI (benchmark.md 8-12).
 
 python -m mjx_dreamer.report <eval.jsonl | run dir ...> out=<dir> [reps=2000 seed=0
-    tie=first|last drop_seed=none|8 policy=sampled|deterministic]
+    tie=first|last drop_seed=none|8 policy=sampled|deterministic expert=measured|max]
+
+expert=max scores against the env's maximum return (its episode length: CartPole 500,
+Walker 1000) at every expert context instead of trained experts; the paper's CartPole
+experts reach 500 in every expert context (benchmark.md 12), so for CartPole this is
+the paper's normalisation without training 21 experts. Random baselines stay measured.
 """
 
 from __future__ import annotations
@@ -82,12 +87,26 @@ def _ci(v: dict | None, key: str = "iqm", lo: str = "lo", hi: str = "hi", star=F
     return f"{v[key]:.3f}{'*' if star else ''} [{v[lo]:.3f}, {v[hi]:.3f}]"
 
 
-def _experts(rows: list[dict], env: str, space, policy: str, notes: list[str]):
+def _max_expert_rows(env: str, space) -> list[dict]:
+    """One pseudo expert row per expert context at the env's maximum return."""
+    import envs
+
+    top = float(envs.max_return(env))
+    return [dict(context=list(map(float, e)), mean=top, seed=0) for e in space.experts]
+
+
+def _experts(
+    rows: list[dict], env: str, space, policy: str, notes: list[str], expert: str
+):
     """(keys, expert, random) of one env (featurised experts preferred); None: none."""
     mine = [r for r in rows if r.get("env") == env]
-    ex = [r for r in mine if r.get("setting") == "specific"]
-    ex = [r for r in ex if r.get("policy", "sampled") == policy]
-    ex = [r for r in ex if r.get("obs") == "features"] or ex
+    if expert == "max":
+        ex = _max_expert_rows(env, space)
+        notes.append(f"{env}: expert return = the maximum return {ex[0]['mean']:g}")
+    else:
+        ex = [r for r in mine if r.get("setting") == "specific"]
+        ex = [r for r in ex if r.get("policy", "sampled") == policy]
+        ex = [r for r in ex if r.get("obs") == "features"] or ex
     # Random rows come with every run: use the expert seeds (9.1: 5 seeds), features.
     rnd = [r for r in mine if r.get("policy") == "random"]
     rnd = [r for r in rnd if r.get("obs") == "features"] or rnd
@@ -116,8 +135,11 @@ def build_report(
     drop_seed_index: int | None = None,
     policy: str = "sampled",
     spaces: dict | None = None,
+    expert: str = "measured",
 ) -> dict:
     """eval.jsonl files / run dirs -> out_dir/{table.md, table.csv, scores.json, *.png}."""
+    if expert not in ("measured", "max"):
+        raise ValueError(f"expert={expert!r}: choose measured or max")
     rows, files = load_rows(eval_files)
     os.makedirs(out_dir, exist_ok=True)
     notes: list[str] = []
@@ -128,7 +150,7 @@ def build_report(
         spaces = {e: envs.context_space(e) for e in present}
     comps, experts, raw = {}, {}, {}
     for env in present:
-        ex = _experts(rows, env, spaces[env], policy, notes)
+        ex = _experts(rows, env, spaces[env], policy, notes, expert)
         raw[env] = ex is None
         if ex is not None:
             experts[env] = dict(zip(("keys", "expert", "random"), ex, strict=True))
@@ -144,7 +166,9 @@ def build_report(
                         notes.append(f"{env}/{obs}/{s}/{m}: dropped {c.dropped_seeds}")
     if any(raw.values()) and not all(raw.values()):
         notes.append("aggregate leaves out envs without experts (raw returns)")
-    meta = dict(files=files, rows=len(rows), reps=reps, seed=seed, tie=tie)
+    meta = dict(
+        files=files, rows=len(rows), reps=reps, seed=seed, tie=tie, expert=expert
+    )
     meta |= dict(policy=policy, drop_seed_index=drop_seed_index, raw=raw)
     meta["ci"] = "stratified bootstrap 95% percentile interval (rliable)"
     out = dict(meta=meta, notes=notes, experts=experts)
@@ -374,7 +398,7 @@ def main(argv: list[str] | None = None) -> int:
     """CLI: eval.jsonl files / run dirs, then key=value options (see module docstring)."""
     argv = sys.argv[1:] if argv is None else argv
     opts = dict(out="report", reps="2000", seed="0", tie="first", drop_seed="none")
-    opts["policy"] = "sampled"
+    opts |= dict(policy="sampled", expert="measured")
     paths = []
     for a in argv:
         k, eq, v = a.partition("=")
@@ -388,6 +412,9 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(__doc__)
     drop = None if opts["drop_seed"].lower() in ("none", "") else int(opts["drop_seed"])
     kw = dict(tie=opts["tie"], drop_seed_index=drop, policy=opts["policy"])
+    if opts["expert"] not in ("measured", "max"):
+        raise SystemExit(f"expert={opts['expert']!r}: choose measured or max")
+    kw["expert"] = opts["expert"]
     out = build_report(paths, opts["out"], int(opts["reps"]), int(opts["seed"]), **kw)
     print(f"report: {opts['out']}/table.md ({len(out['cells'])} cells)")
     return 0

@@ -247,3 +247,21 @@ def test_aggregate_uses_the_same_settings_for_every_method(tmp_path):
     assert res["aggregate_poi"] and all(
         0.0 <= p["poi"] <= 1.0 for p in res["aggregate_poi"]
     )
+
+
+def test_expert_max_normalises_by_the_maximum_return(tmp_path):
+    # No expert runs: expert=max scores (return - random) / (500 - random), with the
+    # random baseline measured at the nearest expert context (20 for expert seeds).
+    runs, out = tmp_path / "runs", tmp_path / "out"
+    write_runs(str(runs), obs=("features",), seeds=(0, 42), experts=False)
+    assert report.main([str(runs), f"out={out}", "reps=20", "expert=max"]) == 0
+    res = json.loads((out / "scores.json").read_text())
+    assert res["meta"]["expert"] == "max" and not any(res["meta"]["raw"].values())
+    assert res["experts"]["cartpole"]["expert"] == [500.0] * len(
+        res["experts"]["cartpole"]["keys"]
+    )
+    for c in res["comparisons"]:
+        ret, score = np.asarray(c["returns"]), np.asarray(c["scores"])
+        np.testing.assert_allclose(score, (ret - 20.0) / (500.0 - 20.0), rtol=1e-9)
+    with pytest.raises(SystemExit, match="measured or max"):
+        report.main([str(runs), f"out={out}", "expert=best"])
