@@ -25,9 +25,9 @@ def main(argv: list[str]) -> int:
         from mjx_dreamer import report
 
         return report.main(argv[1:]) or 0
-    from mjx_dreamer.sharding import use_host_devices
+    from mjx_dreamer import sharding
 
-    use_host_devices()  # before jax starts: one XLA CPU device per core
+    sharding.setup()  # before jax starts: a CPU device per core; multi-process job
     from mjx_dreamer import eval_run, io
 
     try:

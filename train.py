@@ -12,9 +12,9 @@ def main(argv: list[str]) -> int:
         print(C.help_text())
         return 0
     try:
-        from mjx_dreamer.sharding import use_host_devices
+        from mjx_dreamer import sharding
 
-        use_host_devices()  # before jax starts: one XLA CPU device per core
+        sharding.setup()  # before jax starts: a CPU device per core; multi-process job
         from mjx_dreamer import io, trainer
 
         cfg = trainer.resolve(argv)

@@ -194,3 +194,9 @@ class Env(NamedTuple):
     contexts: ContextSpace
     reset: Callable[[Array, Array], EnvState]  # (key, ctx_pool[P, C]) -> state
     step: Callable[[EnvState, Array], EnvState]  # (state, action[A]) -> state
+
+
+def local_device() -> jax.Device:
+    """Where MJX models and data are built: this process's first device (under
+    jax.distributed, jax.devices()[0] may belong to another process)."""
+    return jax.local_devices()[0]

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import mujoco
 from mujoco import mjx
 
-from envs.base import ContextSpace, Physics
+from envs.base import ContextSpace, Physics, local_device
 
 Array = jax.Array
 
@@ -186,8 +186,8 @@ def _make_carl() -> tuple:
 
 
 def _make_mjx() -> tuple:
-    model = mjx.put_model(make_mj_model(), impl="jax")
-    data0 = mjx.make_data(model, impl="jax")
+    model = mjx.put_model(make_mj_model(), impl="jax", device=local_device())
+    data0 = mjx.make_data(model, impl="jax", device=local_device())
 
     def reset(key: Array, context: Array) -> mjx.Data:
         """(key, context[2]) -> mjx.Data with qpos, qvel ~ U(-0.1, 0.1)."""

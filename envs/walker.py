@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from envs.base import ContextSpace, Physics
+from envs.base import ContextSpace, Physics, local_device
 
 Array = jax.Array
 
@@ -161,7 +161,7 @@ def make_mj_model(context=None) -> mujoco.MjModel:
 
 def make_mjx_model() -> mjx.Model:
     """MJX model of the default context (impl='jax', never warp)."""
-    return mjx.put_model(make_mj_model(), impl="jax")
+    return mjx.put_model(make_mj_model(), impl="jax", device=local_device())
 
 
 def apply_context(model: mjx.Model, context: Array) -> mjx.Model:
@@ -247,8 +247,8 @@ def capsule_segments(data: mjx.Data, half_lengths: Array) -> tuple[Array, Array]
 def make_physics() -> Physics:
     """Physics record of the contextual Walker (obs [24], action [6] in [-1, 1])."""
     mj_model = make_mj_model()
-    model = mjx.put_model(mj_model, impl="jax")
-    data0 = mjx.make_data(model, impl="jax")
+    model = mjx.put_model(mj_model, impl="jax", device=local_device())
+    data0 = mjx.make_data(model, impl="jax", device=local_device())
     lo = jnp.asarray(mj_model.jnt_range[_LIMITED_JOINTS, 0], jnp.float32)
     hi = jnp.asarray(mj_model.jnt_range[_LIMITED_JOINTS, 1], jnp.float32)
     radius = jnp.asarray(mj_model.geom_size[_CAPSULES, 0], jnp.float32)

@@ -11,9 +11,8 @@ import numpy as np
 
 import envs
 from mjx_dreamer import config as C
-from mjx_dreamer import io
+from mjx_dreamer import io, sharding
 from mjx_dreamer.evaluate import make_evaluate
-from mjx_dreamer.sharding import agent_mesh
 from mjx_dreamer.train_loop import agent_specs, make_program, training_pools
 
 EVAL_FILE = "eval.jsonl"
@@ -89,7 +88,7 @@ def evaluate_run(
         env, program.agent, episodes, deterministic, mesh=program.mesh
     )
     t0 = time.time()
-    out = jax.device_get(evaluate(runner.agent, contexts, keys))
+    out = sharding.to_host(evaluate(runner.agent, contexts, keys))
     seconds = time.time() - t0
     policy = "deterministic" if deterministic else "sampled"
     rows = []
@@ -110,7 +109,8 @@ def evaluate_run(
         )
     text = "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows)
     # Atomic replace: a second evaluation replaces the file, a killed one leaves the old.
-    io.atomic_write(os.path.join(run_dir, EVAL_FILE), text.encode())
+    if sharding.is_main():  # with several processes, every one holds all rows
+        io.atomic_write(os.path.join(run_dir, EVAL_FILE), text.encode())
     return {
         "run_dir": run_dir,
         "agents": len(specs),
@@ -134,12 +134,12 @@ def _random_rows(cfg, env, program, runner, specs, grid, episodes, seed, grid_in
     keys = np.stack(
         [np.asarray(jax.random.fold_in(jax.random.PRNGKey(seed), s)) for s in seeds]
     )
-    mesh = agent_mesh(len(seeds), cfg.devices)
+    mesh = sharding.agent_mesh(len(seeds), cfg.devices)
     evaluate = make_evaluate(
         env, program.agent, episodes, random_policy=True, mesh=mesh
     )
     ctx = np.broadcast_to(contexts, (len(seeds), *contexts.shape))
-    out = jax.device_get(evaluate(first, ctx, keys))
+    out = sharding.to_host(evaluate(first, ctx, keys))
     rows = []
     for i, s in enumerate(seeds):
         base = {

@@ -8,8 +8,9 @@ import tempfile
 from typing import Any
 
 import jax
-import numpy as np
 from flax import serialization
+
+from mjx_dreamer import sharding
 
 CHECKPOINT = "checkpoint.msgpack"
 
@@ -44,14 +45,16 @@ def atomic_write(path: str, data: bytes) -> None:
 
 
 def save_checkpoint(run_dir: str, tree: Any, meta: dict) -> str:
-    """Save a pytree (e.g. the batched Runner) and its metadata atomically."""
-    leaves = jax.tree.leaves(jax.device_get(tree))
-    payload = {
-        "meta": json.dumps(meta),
-        "leaves": {str(i): np.asarray(x) for i, x in enumerate(leaves)},
-    }
+    """Save a pytree (e.g. the batched Runner) and its metadata atomically.
+
+    Every process must call it (the agent shards are gathered); process 0 writes.
+    """
+    leaves = jax.tree.leaves(sharding.to_host(tree))
     path = os.path.join(run_dir, CHECKPOINT)
-    atomic_write(path, serialization.msgpack_serialize(payload))
+    if sharding.is_main():
+        stored = {str(i): x for i, x in enumerate(leaves)}
+        payload = {"meta": json.dumps(meta), "leaves": stored}
+        atomic_write(path, serialization.msgpack_serialize(payload))
     return path
 
 
@@ -90,16 +93,18 @@ def load_checkpoint(run_dir: str, template: Any) -> tuple[Any, dict]:
 class JsonlWriter:
     """Append-only JSON-lines log that can be truncated back to a checkpoint."""
 
-    def __init__(self, path: str):
-        self.path = path
+    def __init__(self, path: str, enabled: bool = True):
+        self.path, self.enabled = path, enabled  # disabled: processes other than 0
 
     def write(self, record: dict) -> None:
+        if not self.enabled:
+            return
         with open(self.path, "a") as f:
             f.write(json.dumps(record, sort_keys=True) + "\n")
 
     def truncate_after(self, key: str, value: float) -> None:
         """Drop records with record[key] > value (resume: forget unsaved progress)."""
-        if not os.path.exists(self.path):
+        if not self.enabled or not os.path.exists(self.path):
             return
         with open(self.path) as f:
             rows = [json.loads(line) for line in f if line.strip()]

@@ -3,6 +3,11 @@
 Agents never talk to each other, so the program is `shard_map` of the agent-vmapped
 function over a 1-D mesh named ``agents``: no collectives, and each agent computes the
 same thing whatever the device count (up to float reassociation inside XLA fusions).
+
+Several hosts: start one process per host with ``JAX_COORDINATOR_ADDRESS=host:port``,
+``JAX_NUM_PROCESSES`` and ``JAX_PROCESS_ID`` set (or only the address on a cluster that
+jax auto-detects, e.g. SLURM); the mesh then spans every process's devices, results are
+gathered to every host, and only process 0 writes files.
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ from collections.abc import Callable
 from typing import Any
 
 import jax
+import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 AXIS = "agents"
@@ -31,11 +37,68 @@ def use_host_devices(count: int | None = None) -> None:
     os.environ["XLA_FLAGS"] = f"{flags} {HOST_FLAG}={count}".strip()
 
 
+def init_processes() -> None:
+    """Before jax's first device query: join the multi-process job named by the env, if any."""
+    if not (
+        "JAX_COORDINATOR_ADDRESS" in os.environ or "JAX_NUM_PROCESSES" in os.environ
+    ):
+        return
+    n, i = os.environ.get("JAX_NUM_PROCESSES"), os.environ.get("JAX_PROCESS_ID")
+    # CPU processes need a collectives backend for the gathers (GPUs use NCCL).
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.distributed.initialize(
+        num_processes=None if n is None else int(n),
+        process_id=None if i is None else int(i),
+    )
+
+
+def setup(count: int | None = None) -> None:
+    """CLI start: host devices (use_host_devices), then the multi-process job if any."""
+    use_host_devices(count)
+    init_processes()
+
+
+def is_main() -> bool:
+    """True in the process that writes files (process 0; the only one without jax.distributed)."""
+    return jax.process_index() == 0
+
+
+def sync(name: str) -> None:
+    """Barrier across processes (no-op in a single process)."""
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices(name)
+
+
+def to_host(tree: Any) -> Any:
+    """Device pytree -> numpy pytree of global values (agent shards of every process)."""
+    leaves, treedef = jax.tree.flatten(tree)
+    split = [i for i, x in enumerate(leaves) if _is_global(x)]
+    if split:
+        from jax.experimental import multihost_utils
+
+        # One gather for every leaf split over processes; the rest is local already.
+        got = multihost_utils.process_allgather([leaves[i] for i in split], tiled=True)
+        for i, g in zip(split, got, strict=True):
+            leaves[i] = g
+    return jax.tree.unflatten(treedef, [np.asarray(x) for x in jax.device_get(leaves)])
+
+
+def _is_global(x) -> bool:
+    return isinstance(x, jax.Array) and not x.is_fully_addressable
+
+
 def agent_mesh(num_agents: int, max_devices: int = 0) -> Mesh | None:
     """1-D mesh over the most devices (<= max_devices, 0 = all) that divide num_agents."""
     devices = jax.devices()
     limit = min(len(devices), max_devices or len(devices), num_agents)
     d = max(k for k in range(1, limit + 1) if num_agents % k == 0)
+    if jax.process_count() > 1 and d != len(devices):
+        raise ValueError(
+            f"{jax.process_count()} processes with {len(devices)} devices in all: "
+            f"the agent count ({num_agents}) must be a multiple of {len(devices)}"
+        )
     return Mesh(devices[:d], (AXIS,)) if d > 1 else None
 
 

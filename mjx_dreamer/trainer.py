@@ -13,7 +13,7 @@ import numpy as np
 
 import envs
 from mjx_dreamer import config as C
-from mjx_dreamer import io
+from mjx_dreamer import io, sharding
 from mjx_dreamer.train_loop import (
     iters_per_chunk,
     make_program,
@@ -62,7 +62,7 @@ def resolve(argv: list[str]) -> C.Config:
 
 def _reduce(metrics: dict) -> tuple[dict, dict]:
     """Chunk metrics (leaves [G, blocks]) -> (means over agents, per-agent lists)."""
-    m = jax.device_get(metrics)
+    m = sharding.to_host(metrics)
     per_agent = {
         k: np.asarray(v).mean(axis=1) for k, v in m.items() if k not in EP_KEYS
     }
@@ -132,14 +132,17 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
             f"run_dir={run_dir} already holds a run: pass resume={run_dir} to continue "
             "it, or choose another run_dir"
         )
-    os.makedirs(run_dir, exist_ok=True)
-    io.atomic_write(os.path.join(run_dir, "config.json"), C.dumps(cfg).encode())
+    main = sharding.is_main()  # with several processes only process 0 writes
+    sharding.sync("run_dir checked")  # before process 0 writes into it
+    if main:
+        os.makedirs(run_dir, exist_ok=True)
+        io.atomic_write(os.path.join(run_dir, "config.json"), C.dumps(cfg).encode())
     env = envs.make(
         cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal
     )
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
-    log = io.JsonlWriter(os.path.join(run_dir, "metrics.jsonl"))
+    log = io.JsonlWriter(os.path.join(run_dir, "metrics.jsonl"), enabled=main)
     n, per_chunk = cfg.env.num_envs, iters_per_chunk(cfg) * cfg.env.num_envs
     total_chunks = num_chunks(cfg)
 
@@ -166,7 +169,9 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
         )
         io.save_checkpoint(run_dir, runner, {"chunk": 0, "env_steps": env_steps})
     last_good = env_steps
-    tb, bar = _tensorboard(run_dir), _progress(cfg, env_steps)
+    tb, bar = (
+        (_tensorboard(run_dir), _progress(cfg, env_steps)) if main else (None,) * 2
+    )
     try:
         while chunk < total_chunks:
             t0 = time.time()

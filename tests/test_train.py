@@ -2,6 +2,7 @@
 
 import json
 import os
+import socket
 import subprocess
 import sys
 
@@ -98,14 +99,51 @@ def test_sharded_run_equals_one_device_run(full_run, tmp_path):
         tmp_path, "one", [f"steps={PREFILL + 3 * CHUNK}", "seeds=0,42", "devices=1"]
     )
     assert io.read_jsonl(os.path.join(one, "metrics.jsonl"))[0]["devices"] == 1
-    a, meta_a = _leaves(full_run)
-    b, meta_b = _leaves(one)
+    _assert_same_checkpoint(full_run, one)
+
+
+def _assert_same_checkpoint(run_a, run_b, atol=1e-4):
+    a, meta_a = _leaves(run_a)
+    b, meta_b = _leaves(run_b)
     assert meta_a == meta_b and a.keys() == b.keys()
     for k in a:
         if np.issubdtype(a[k].dtype, np.floating):
-            np.testing.assert_allclose(a[k], b[k], atol=1e-4, err_msg=f"leaf {k}")
+            np.testing.assert_allclose(a[k], b[k], atol=atol, err_msg=f"leaf {k}")
         else:
             np.testing.assert_array_equal(a[k], b[k], err_msg=f"leaf {k}")
+
+
+def test_two_processes_equal_one_process(full_run, tmp_path):
+    # jax.distributed: 2 processes with one CPU device each train the 2 agents of
+    # full_run (one process, 2 devices); only process 0 writes the run dir.
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_NUM_PROCESSES="2")
+    env |= dict(JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{port}")
+    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=1"
+    run = tmp_path / "dist"
+    cmd = [sys.executable, "train.py", *BASE, f"steps={PREFILL + 3 * CHUNK}"]
+    cmd += ["seeds=0,42", f"run_dir={run}"]
+    procs = [
+        subprocess.Popen(
+            cmd,
+            cwd=ROOT,
+            env=env | {"JAX_PROCESS_ID": str(i)},
+            text=True,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+        )
+        for i in range(2)
+    ]
+    outs = [p.communicate(timeout=600) for p in procs]
+    for p, (_, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err[-2000:]
+    rows = io.read_jsonl(os.path.join(run, "metrics.jsonl"))
+    want = io.read_jsonl(os.path.join(full_run, "metrics.jsonl"))
+    assert [r["env_steps"] for r in rows] == [r["env_steps"] for r in want]
+    assert rows[0]["devices"] == 2
+    _assert_same_checkpoint(full_run, run)
 
 
 def test_planted_nan_stops_and_keeps_last_good_checkpoint(tmp_path):
