@@ -44,23 +44,20 @@ def make(
     )
 
 
+def _module(name: str):
+    """The env's module (imported on first use: walker's model build is slow)."""
+    if name not in NAMES:
+        raise ValueError(f"unknown env {name!r}; choose from {NAMES}")
+    import importlib
+
+    return importlib.import_module(f"envs.{name}")
+
+
 def context_space(name: str):
     """ContextSpace of a named env, without building its model."""
-    if name == "cartpole":
-        from envs.cartpole import CONTEXTS
-    elif name == "walker":
-        from envs.walker import CONTEXTS
-    else:
-        raise ValueError(f"unknown env {name!r}; choose from {NAMES}")
-    return CONTEXTS
+    return _module(name).CONTEXTS
 
 
 def max_return(name: str) -> float:
     """Highest possible episode return of a named env: reward <= 1 per agent step."""
-    if name == "cartpole":
-        from envs.cartpole import EPISODE_LENGTH
-    elif name == "walker":
-        from envs.walker import EPISODE_LENGTH
-    else:
-        raise ValueError(f"unknown env {name!r}; choose from {NAMES}")
-    return float(EPISODE_LENGTH)
+    return float(_module(name).EPISODE_LENGTH)

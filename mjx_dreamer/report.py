@@ -22,6 +22,7 @@ import numpy as np
 from mjx_dreamer import scoring as sc
 
 ENVS, OBS = ("cartpole", "walker"), ("features", "pixels")
+EXPERT_MODES = ("measured", "max")  # trained experts, or the env's maximum return
 NAMES = {"default": "Default", "hidden": "Hidden", "concat": "Concat", "crssm": "cRSSM"}
 COLORS = {"default": "C0", "hidden": "C1", "concat": "C2", "crssm": "C3"}
 REGION_LABEL = {
@@ -138,8 +139,8 @@ def build_report(
     expert: str = "measured",
 ) -> dict:
     """eval.jsonl files / run dirs -> out_dir/{table.md, table.csv, scores.json, *.png}."""
-    if expert not in ("measured", "max"):
-        raise ValueError(f"expert={expert!r}: choose measured or max")
+    if expert not in EXPERT_MODES:
+        raise ValueError(f"expert={expert!r}: choose {' or '.join(EXPERT_MODES)}")
     rows, files = load_rows(eval_files)
     os.makedirs(out_dir, exist_ok=True)
     notes: list[str] = []
@@ -412,10 +413,13 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(__doc__)
     drop = None if opts["drop_seed"].lower() in ("none", "") else int(opts["drop_seed"])
     kw = dict(tie=opts["tie"], drop_seed_index=drop, policy=opts["policy"])
-    if opts["expert"] not in ("measured", "max"):
-        raise SystemExit(f"expert={opts['expert']!r}: choose measured or max")
     kw["expert"] = opts["expert"]
-    out = build_report(paths, opts["out"], int(opts["reps"]), int(opts["seed"]), **kw)
+    try:
+        out = build_report(
+            paths, opts["out"], int(opts["reps"]), int(opts["seed"]), **kw
+        )
+    except ValueError as e:  # a bad option value: one line, non-zero exit
+        raise SystemExit(f"error: {e}") from None
     print(f"report: {opts['out']}/table.md ({len(out['cells'])} cells)")
     return 0
 
