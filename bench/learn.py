@@ -32,14 +32,36 @@ def curve(run_dir: str) -> list[dict]:
     wall, out = 0.0, []
     for r in rows:
         wall += r["time"]
+        per_agent = r.get("per_agent", {}).get("env/return")  # seeds=... runs
         out.append(
-            {"wall_s": wall, "env_steps": r["env_steps"], "return": r.get("env/return")}
+            {
+                "wall_s": wall,
+                "env_steps": r["env_steps"],
+                "return": r.get("env/return"),
+                "agent_returns": per_agent,
+            }
         )
     return out
 
 
 def first_reaching(points: list[dict], target: float) -> dict | None:
     return next((p for p in points if (p["return"] or 0.0) >= target), None)
+
+
+def agents_reaching(points: list[dict], target: float) -> list[dict | None]:
+    """Per agent of a seeds=... run: the first point where its own return >= target."""
+    n = max((len(p["agent_returns"] or []) for p in points), default=0)
+    return [
+        next(
+            (
+                {"wall_s": p["wall_s"], "env_steps": p["env_steps"], "return": rs[i]}
+                for p in points
+                if (rs := p["agent_returns"]) and rs[i] is not None and rs[i] >= target
+            ),
+            None,
+        )
+        for i in range(n)
+    ]
 
 
 def run_preset(label: str, args: list[str], minutes: float, out_dir: str) -> dict:
@@ -89,8 +111,12 @@ def main() -> None:
         final = pts[-1]["return"] if pts else float("nan")
         hit = first_reaching(pts, args.target)
         r["target_reached"] = hit
+        r["agents_reaching"] = agents_reaching(pts, args.target)
         at = f"{hit['wall_s']:.0f} s, {hit['env_steps']}" if hit else "not reached"
         print(f"{r['label']:>14} {best:>7.1f} {final:>7.1f} {at:>22}  {r['status']}")
+        for i, a in enumerate(r["agents_reaching"]):
+            if a:
+                print(f"{'':>14} agent {i} reached it at {a['wall_s']:.0f} s")
     import jax
 
     path = write_result(
