@@ -8,13 +8,12 @@ import functools
 import json
 import os
 import shutil
-import subprocess
-import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import ROOT, run_cli
 from PIL import Image
 
 import envs
@@ -25,7 +24,6 @@ from mjx_dreamer.agent import counterfactual_contexts, make_agent
 from mjx_dreamer.replay import Transition
 from mjx_dreamer.train_loop import AgentSpec
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CACHE = os.path.join(ROOT, ".jax_cache")
 # debug preset: prefill 31 iterations x 4 envs = 124 steps, then one chunk of 2 x 4.
 RUN = [
@@ -47,8 +45,7 @@ def pixel_run(tmp_path_factory):
 
 def _cli(*args):
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "MJX_DREAMER_CACHE": CACHE}
-    cmd = [sys.executable, os.path.join(ROOT, "dream.py"), *map(str, args)]
-    return subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+    return run_cli("dream.py", *args, env=env)
 
 
 def test_cli_end_to_end(pixel_run, tmp_path):

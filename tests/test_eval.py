@@ -2,16 +2,13 @@
 
 import json
 import os
-import subprocess
-import sys
 
 import jax
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from mjx_dreamer import eval_run, io, trainer
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 @pytest.fixture(scope="module")
@@ -79,13 +76,7 @@ def test_killed_evaluation_leaves_the_old_file_and_no_partial(run_dir, monkeypat
 
 
 def _eval_cli(*args):
-    return subprocess.run(
-        [sys.executable, "eval.py", *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    return run_cli("eval.py", *args)
 
 
 def test_missing_and_corrupt_checkpoints_are_one_line_errors(run_dir, tmp_path):

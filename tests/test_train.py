@@ -9,11 +9,11 @@ import sys
 import jax
 import numpy as np
 import pytest
+from conftest import ROOT, run_cli
 
 from mjx_dreamer import config as C
 from mjx_dreamer import io, trainer
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # debug preset: prefill 15 + 64/4 = 31 iterations (124 steps); chunks of 10 iterations.
 BASE = [
     "env=cartpole",
@@ -157,13 +157,7 @@ def test_planted_nan_stops_and_keeps_last_good_checkpoint(tmp_path):
 
 
 def _cli(*args):
-    return subprocess.run(
-        [sys.executable, "train.py", *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    return run_cli("train.py", *args, timeout=120)
 
 
 def test_cli_errors_are_one_line(tmp_path):
