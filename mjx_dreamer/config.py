@@ -183,8 +183,9 @@ PRESETS: dict[str, dict[str, object]] = {
             # ~3k updates instead of the paper's 25k: larger steps so it learns in minutes.
             model_lr=3e-4,
             actor_lr=1e-4,
-            # The critic's value climbed ~10 per 1k env steps at 1e-4 and held the
-            # return near 200-300; 3e-4 reached 500 in 9 min (bench/results/learn-*-12-15).
+            # At 1e-4 the critic's value climbed ~10 per 1k env steps and the return
+            # stalled at 200-300; 3e-4 reached >= 475 in 10 min for 2 of 3 seeds
+            # (bench/results/learn-cartpole-10min-*-cpu-2026-12-15.json).
             critic_lr=3e-4,
             # 63 twohot bins, not 255: the 255-wide reward/critic outputs over every
             # imagined step were half of the update on a CPU; 63 bins doubled updates/s
