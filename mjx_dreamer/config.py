@@ -184,7 +184,7 @@ PRESETS: dict[str, dict[str, object]] = {
             model_lr=3e-4,
             actor_lr=1e-4,
             # At 1e-4 the critic's value climbed ~10 per 1k env steps and the return
-            # stalled at 200-300; 3e-4 reached >= 475 in 10 min for 2 of 3 seeds
+            # stalled at 200-300; 3e-4 reached >= 475 in 10 min for 3 of 5 seeds
             # (bench/results/learn-cartpole-10min-*-cpu-2026-12-15.json).
             critic_lr=3e-4,
             # 63 twohot bins, not 255: the 255-wide reward/critic outputs over every
