@@ -412,8 +412,12 @@ def main(argv: list[str] | None = None) -> int:
     if not paths:
         raise SystemExit(__doc__)
     drop = None if opts["drop_seed"].lower() in ("none", "") else int(opts["drop_seed"])
-    kw = dict(tie=opts["tie"], drop_seed_index=drop, policy=opts["policy"])
-    kw["expert"] = opts["expert"]
+    kw = dict(
+        tie=opts["tie"],
+        drop_seed_index=drop,
+        policy=opts["policy"],
+        expert=opts["expert"],
+    )
     try:
         out = build_report(
             paths, opts["out"], int(opts["reps"]), int(opts["seed"]), **kw

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import ROOT, run_cli
+from conftest import CACHE, run_cli
 from PIL import Image
 
 import envs
@@ -24,7 +24,6 @@ from mjx_dreamer.agent import counterfactual_contexts, make_agent
 from mjx_dreamer.replay import Transition
 from mjx_dreamer.train_loop import AgentSpec
 
-CACHE = os.path.join(ROOT, ".jax_cache")
 # debug preset: prefill 31 iterations x 4 envs = 124 steps, then one chunk of 2 x 4.
 RUN = [
     "env=cartpole",
