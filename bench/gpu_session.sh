@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One device call: install the carried wheels, then run the named steps, writing to $OUT.
-# usage: bash bench/gpu_session.sh <commit> step [step ...]   (steps: envs train eval cartpole walker)
+# usage: bash bench/gpu_session.sh <commit> step [step ...]   (steps: envs train trainbf16 profile trainw eval cartpole:<secs>)
 set -uo pipefail
 export GIT_COMMIT="$1"; shift
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
@@ -15,6 +15,9 @@ for step in "$@"; do
     envs) timeout 170 python3 bench/envs.py --envs walker,cartpole --batches 256,8192 --steps 20 \
             --modes env --repeats 2 --out "$OUT" ;;
     train) timeout 280 python3 bench/train.py --agents 1,10,40 --chunks 2 --suffix=-paper --out "$OUT" ;;
+    trainbf16) timeout 240 python3 bench/train.py --agents 1,40 --chunks 2 --suffix=-paper-bf16 --out "$OUT" \
+            model.compute_dtype=bfloat16 ;;
+    profile) timeout 400 python3 bench/profile_update.py --agents 1,40 --out "$OUT" ;;  # why 40 agents cost 12x
     trainw) timeout 240 python3 bench/train.py --agents 1,10 --chunks 2 --suffix=-walker --out "$OUT" env=walker ;;
     eval) timeout 200 python3 bench/eval.py --env walker --agents 1,10 --episodes 50 --out "$OUT" ;;
     cartpole*) # cartpole:<seconds>: train/resume the paper-config hidden CartPole run (3 seeds)

@@ -27,8 +27,9 @@ from mjx_dreamer import config as C  # noqa: E402
 from mjx_dreamer import replay as rb  # noqa: E402
 from mjx_dreamer.train_loop import iters_per_chunk, make_program, training_pools  # noqa: E402
 
-# Dense bf16 / fp32 peak of the cards we may get (for the fraction-of-peak column).
-PEAK_TFLOPS = {"H100": (989.0, 67.0), "H200": (989.0, 67.0)}
+# Dense bf16 / tf32 / fp32 peaks of the cards we may get (fraction-of-peak columns).
+# JAX's default matmul precision runs fp32 matmuls on the TF32 tensor cores there.
+PEAK_TFLOPS = {"H100": (989.0, 495.0, 67.0), "H200": (989.0, 495.0, 67.0)}
 
 
 def update_flops(program, runner, cfg) -> float | None:
@@ -36,7 +37,12 @@ def update_flops(program, runner, cfg) -> float | None:
     state = jax.tree.map(lambda x: x[0], runner.agent)
     replay = jax.tree.map(lambda x: x[0], runner.replay)
     batch = rb.sample(replay, jax.random.PRNGKey(0), cfg.train.batch, cfg.train.length)
-    lowered = jax.jit(program.agent.update).lower(state, batch, jax.random.PRNGKey(1))
+    # Counted on the CPU backend: its cost analysis multiplies scan bodies by their
+    # trip counts, while the GPU one counted the paper update as 87.6 GFLOP instead of
+    # 394 (about 400 by hand), i.e. the scanned RSSM / imagination steps once.
+    cpu = jax.devices("cpu")[0]
+    args = jax.device_put((state, batch, jax.random.PRNGKey(1)), cpu)
+    lowered = jax.jit(program.agent.update).lower(*args)
     cost = lowered.compile().cost_analysis()
     if isinstance(cost, list):
         cost = cost[0]
@@ -121,8 +127,8 @@ def main() -> None:
         for r in rows:
             r["tflops"] = f * r["updates_per_s_total"] / 1e12
             if peak:
-                r["fraction_of_fp32_peak"] = r["tflops"] / peak[1]
-                r["fraction_of_bf16_peak"] = r["tflops"] / peak[0]
+                for name, value in zip(("bf16", "tf32", "fp32"), peak, strict=True):
+                    r[f"fraction_of_{name}_peak"] = r["tflops"] / value
     path = write_result(
         args.out,
         f"train{args.suffix}",
