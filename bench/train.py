@@ -40,10 +40,13 @@ def update_flops(program, runner, cfg) -> float | None:
     # Counted on the CPU backend: its cost analysis multiplies scan bodies by their
     # trip counts, while the GPU one counted the paper update as 87.6 GFLOP instead of
     # 394 (about 400 by hand), i.e. the scanned RSSM / imagination steps once.
-    cpu = jax.devices("cpu")[0]
-    args = jax.device_put((state, batch, jax.random.PRNGKey(1)), cpu)
-    lowered = jax.jit(program.agent.update).lower(*args)
-    cost = lowered.compile().cost_analysis()
+    args = (state, batch, jax.random.PRNGKey(1))
+    try:
+        on_cpu = jax.device_put(args, jax.devices("cpu")[0])
+        cost = jax.jit(program.agent.update).lower(*on_cpu).compile().cost_analysis()
+    except Exception as e:  # e.g. constants committed to the GPU: count there instead
+        print(f"warning: FLOPs counted on {jax.default_backend()} ({e})"[:300])
+        cost = jax.jit(program.agent.update).lower(*args).compile().cost_analysis()
     if isinstance(cost, list):
         cost = cost[0]
     return float(cost.get("flops", 0.0)) if cost else None
