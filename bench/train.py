@@ -41,12 +41,12 @@ def update_flops(program, runner, cfg) -> float | None:
     # trip counts, while the GPU one counted the paper update as 87.6 GFLOP instead of
     # 394 (about 400 by hand), i.e. the scanned RSSM / imagination steps once.
     args = (state, batch, jax.random.PRNGKey(1))
+    count = lambda a: jax.jit(program.agent.update).lower(*a).compile().cost_analysis()
     try:
-        on_cpu = jax.device_put(args, jax.devices("cpu")[0])
-        cost = jax.jit(program.agent.update).lower(*on_cpu).compile().cost_analysis()
+        cost = count(jax.device_put(args, jax.devices("cpu")[0]))
     except Exception as e:  # e.g. constants committed to the GPU: count there instead
         print(f"warning: FLOPs counted on {jax.default_backend()} ({e})"[:300])
-        cost = jax.jit(program.agent.update).lower(*args).compile().cost_analysis()
+        cost = count(args)
     if isinstance(cost, list):
         cost = cost[0]
     return float(cost.get("flops", 0.0)) if cost else None
