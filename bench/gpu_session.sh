@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # One device call: install the carried wheels, then run the named steps, writing to $OUT.
-# usage: bash bench/gpu_session.sh <commit> step [step ...]   (steps: envs train trainbf16 profile trainw eval cartpole:<secs>)
+# usage: bash bench/gpu_session.sh <commit> step [step ...]
+#   steps: envs train trainbf16 profile trainw eval cartpole:<secs>
+#          ab:<suffix>:<override+override...>  (1 and 40 agents, one chunk, no FLOP count)
+#          old:<suffix>  (the same, from the older tree carried in .old/, for before/after)
 set -uo pipefail
 export GIT_COMMIT="$1"; shift
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
@@ -20,6 +23,11 @@ for step in "$@"; do
     profile) timeout 400 python3 bench/profile_update.py --agents 1,40 --out "$OUT" ;;  # why 40 agents cost 12x
     trainw) timeout 240 python3 bench/train.py --agents 1,10 --chunks 2 --suffix=-walker --out "$OUT" env=walker ;;
     eval) timeout 200 python3 bench/eval.py --env walker --agents 1,10 --episodes 50 --out "$OUT" ;;
+    ab:*) IFS=: read -r _ suf ovr <<<"$step"
+      timeout 170 python3 bench/train.py --agents 1,40 --chunks 1 --no-flops \
+        --suffix="-ab$suf" --out "$OUT" ${ovr//+/ } ;;
+    old:*) (cd .old && PYTHONPATH=/tmp/site:$PWD timeout 170 python3 bench/train.py \
+        --agents 1,40 --chunks 1 --suffix="-ab${step#old:}" --out "$OUT") ;;
     cartpole*) # cartpole:<seconds>: train/resume the paper-config hidden CartPole run (3 seeds)
       secs="${step#cartpole:}"; d=runs/gpu-cartpole-hidden
       if [ -f "$d/config.json" ]; then args="resume=$d"; else

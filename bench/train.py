@@ -52,7 +52,9 @@ def update_flops(program, runner, cfg) -> float | None:
     return float(cost.get("flops", 0.0)) if cost else None
 
 
-def measure(base: C.Config, agents: int, chunks: int, devices: int) -> dict:
+def measure(
+    base: C.Config, agents: int, chunks: int, devices: int, flops: bool = True
+) -> dict:
     cfg = dataclasses.replace(
         base, seeds=tuple(range(agents)), progress=False, devices=devices
     )
@@ -74,7 +76,7 @@ def measure(base: C.Config, agents: int, chunks: int, devices: int) -> dict:
     iters = iters_per_chunk(cfg)
     q, p = cfg.block
     updates = iters // q * p
-    flops = update_flops(program, runner, cfg) if agents == 1 else None
+    flops = update_flops(program, runner, cfg) if flops and agents == 1 else None
     assert np.isfinite(np.asarray(m["wm/loss"])).all()
     return {
         "agents": agents,
@@ -97,12 +99,18 @@ def main() -> None:
     )
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     ap.add_argument("--suffix", default="", help="appended to the JSON file name")
+    ap.add_argument(
+        "--flops",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="count one update's FLOPs (a CPU compile of it; --no-flops skips)",
+    )
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args()
     base = C.parse(["train.chunk_iters=8", *args.overrides])
     dev = jax.devices()[0]
     rows = [
-        measure(base, int(g), args.chunks, int(d))
+        measure(base, int(g), args.chunks, int(d), args.flops)
         for d in args.devices.split(",")
         for g in args.agents.split(",")
     ]

@@ -144,7 +144,7 @@ def make_agent(
         chex.assert_shape([carry.prev_action], (N, A))
         k_obs, k_act = jax.random.split(key)
         embed = wm.embed(state.wm, obs, image, context)
-        latent, _ = wm.obs_step(
+        latent = wm.obs_step(
             state.wm, carry.latent, carry.prev_action, embed, is_first, context, k_obs
         )
         latent = jax.tree.map(sg, latent)

@@ -73,6 +73,9 @@ class ModelConfig:
     critic_eps: float = 1e-5
     critic_clip: float = 100.0
     compute_dtype: Literal["float32", "bfloat16"] = "float32"
+    # Steps per iteration of the observe / imagine scans: fewer, longer loop bodies
+    # cut per-iteration launch and sync costs on a GPU; same math, longer compile.
+    scan_unroll: int = 1
     counterfactual_fraction: float = (
         0.0  # crssm: imagination starts in sampled contexts
     )
@@ -390,6 +393,10 @@ def validate(cfg: Config) -> Config:
         )
     if cfg.prefill_iters * cfg.env.num_envs > cfg.capacity:
         raise ConfigError("train.replay_capacity is smaller than the prefill")
+    if cfg.model.scan_unroll < 1:
+        raise ConfigError(
+            f"model.scan_unroll must be >= 1, got {cfg.model.scan_unroll}"
+        )
     f = cfg.model.counterfactual_fraction
     if not 0.0 <= f <= 1.0 or (f > 0.0 and cfg.mode != "crssm"):
         raise ConfigError(

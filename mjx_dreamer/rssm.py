@@ -106,8 +106,12 @@ class RSSM(nn.Module):
 
     def initial(self, batch_shape: tuple[int, ...]) -> RSSMState:
         """Learned initial state: h0 = tanh(w0), z0 = mode of the prior at h0, zero logits."""
-        deter = jnp.broadcast_to(jnp.tanh(self.w0), batch_shape + (self.deter,))
-        stoch = dists.onehot_mode(self._prior_logits(deter))
+        # One row, then broadcast: the same for every batch row, and it runs inside
+        # the observe scan (is_first resets), so it must not cost B rows of matmuls.
+        deter = jnp.tanh(self.w0)
+        stoch = dists.onehot_mode(self._prior_logits(deter[None]))[0]
+        deter = jnp.broadcast_to(deter, batch_shape + deter.shape)
+        stoch = jnp.broadcast_to(stoch, batch_shape + stoch.shape)
         logit = jnp.zeros(batch_shape + (self.stoch, self.classes), jnp.float32)
         return RSSMState(deter, stoch, logit)
 
@@ -121,16 +125,25 @@ class RSSM(nn.Module):
         update = jax.nn.sigmoid(update - 1.0)
         return update * cand + (1.0 - update) * deter
 
+    def _transition(self, prev: RSSMState, prev_action: Array, context: Array) -> Array:
+        """h_t = f(h_{t-1}, z_{t-1}, a_{t-1} (, c)) -> deter [B, D]."""
+        # Soft clip: a no-op for one-hot actions, bounds unsquashed Normal samples.
+        action = prev_action * sg(1.0 / jnp.maximum(1.0, jnp.abs(prev_action)))
+        x = self.img_in(dynamics_inputs(prev.stoch, action, context, self.mode))
+        return self.gru_step(prev.deter, x)
+
     def img_step(
         self, prev: RSSMState, prev_action: Array, context: Array, key: Array
     ) -> RSSMState:
         """Prior step p(z_t | h_t), h_t = f(h_{t-1}, z_{t-1}, a_{t-1} (, c)) -> [B, ...]."""
-        # Soft clip: a no-op for one-hot actions, bounds unsquashed Normal samples.
-        action = prev_action * sg(1.0 / jnp.maximum(1.0, jnp.abs(prev_action)))
-        x = self.img_in(dynamics_inputs(prev.stoch, action, context, self.mode))
-        deter = self.gru_step(prev.deter, x)
+        deter = self._transition(prev, prev_action, context)
         logit = self._prior_logits(deter)
         return RSSMState(deter, dists.onehot_st_sample(key, logit), logit)
+
+    def prior(self, deter: Array) -> RSSMState:
+        """Prior logits at given h [..., D] (its stoch is the mode: only logits train)."""
+        logit = self._prior_logits(deter)
+        return RSSMState(deter, dists.onehot_mode(logit), logit)
 
     def obs_step(
         self,
@@ -140,9 +153,10 @@ class RSSM(nn.Module):
         is_first: Array,
         context: Array,
         key: Array,
-    ) -> tuple[RSSMState, RSSMState]:
-        """Posterior step q(z_t | h_t, e_t) with the is_first reset -> (post, prior)."""
-        k_prior, k_post = jax.random.split(key)
+    ) -> RSSMState:
+        """Posterior step q(z_t | h_t, e_t) with the is_first reset -> post [B, ...]."""
+        # The prior head is not run here: the observe scan's sequential path needs only
+        # h_t and the posterior; prior logits for the KL come after, batched over T.
         first = is_first.astype(jnp.float32)
         keep = 1.0 - first
         init = self.initial(first.shape)
@@ -151,15 +165,14 @@ class RSSM(nn.Module):
             prev.stoch * keep[..., None, None] + init.stoch * first[..., None, None],
             prev.logit * keep[..., None, None] + init.logit * first[..., None, None],
         )
-        prev_action = prev_action * keep[..., None]
-        prior = self.img_step(prev, prev_action, context, k_prior)
-        x = self.obs_out(jnp.concatenate([prior.deter, embed.astype(jnp.float32)], -1))
+        deter = self._transition(prev, prev_action * keep[..., None], context)
+        x = self.obs_out(jnp.concatenate([deter, embed.astype(jnp.float32)], -1))
         logit = self._logits(self.obs_stats(x))
-        post = RSSMState(prior.deter, dists.onehot_st_sample(k_post, logit), logit)
-        return post, prior
+        return RSSMState(deter, dists.onehot_st_sample(key, logit), logit)
 
     def __call__(self, prev, prev_action, embed, is_first, context, key):
-        return self.obs_step(prev, prev_action, embed, is_first, context, key)
+        post = self.obs_step(prev, prev_action, embed, is_first, context, key)
+        return post, self.prior(post.deter)  # init touches every submodule
 
 
 # --- scan drivers (time-major inside) ------------------------------------------------
@@ -179,6 +192,7 @@ def observe(
     context: Array,
     key: Array,
     start: RSSMState | None = None,
+    unroll: int = 1,
 ) -> tuple[RSSMState, RSSMState]:
     """Scan obs_step over [T, B, ...] inputs -> (post, prior), each [T, B, ...]."""
     T, B = is_first.shape
@@ -187,15 +201,16 @@ def observe(
 
     def step(prev, xs):
         e, a, first, c, k = xs
-        post, prior = rssm.apply(
+        post = rssm.apply(
             {"params": params}, prev, a, e, first, c, k, method=RSSM.obs_step
         )
-        return post, (post, prior)
+        return post, post
 
     keys = jax.random.split(key, T)
-    _, (post, prior) = jax.lax.scan(
-        step, start, (embed, prev_action, is_first, context, keys)
+    _, post = jax.lax.scan(
+        step, start, (embed, prev_action, is_first, context, keys), unroll=unroll
     )
+    prior = rssm.apply({"params": params}, post.deter, method=RSSM.prior)
     return post, prior
 
 
@@ -207,6 +222,7 @@ def imagine(
     context: Array,
     horizon: int,
     key: Array,
+    unroll: int = 1,
 ) -> tuple[RSSMState, Array]:
     """Roll the prior from start [M, ...] with a_k = policy(s_k, key) -> [H+1, M, ...]."""
     k_first, k_scan = jax.random.split(key)
@@ -222,7 +238,7 @@ def imagine(
         return (state, action), (state, action)
 
     keys = jax.random.split(k_scan, horizon)
-    _, (states, actions) = jax.lax.scan(step, (start, action0), keys)
+    _, (states, actions) = jax.lax.scan(step, (start, action0), keys, unroll=unroll)
     cat = lambda x0, xs: jnp.concatenate([x0[None], xs], 0)
     return jax.tree.map(cat, start, states), cat(action0, actions)
 

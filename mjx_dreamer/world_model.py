@@ -93,7 +93,9 @@ class WorldModel(NamedTuple):
     init: Callable  # (key) -> params
     embed: Callable  # (params, obs, image, context) -> [..., E]
     initial: Callable  # (params, n) -> RSSMState [n, ...]
-    obs_step: Callable  # (params, prev, prev_action, embed, is_first, context, key)
+    obs_step: (
+        Callable  # (params, prev, prev_action, embed, is_first, context, key) -> post
+    )
     img_step: Callable  # (params, prev, action, context, key) -> RSSMState
     features: Callable  # (state, context) -> [..., F]
     reward: Callable  # (params, state, context) -> mean reward [...]
@@ -201,7 +203,9 @@ def make_world_model(
             [jnp.zeros_like(batch.action[:, :1]), batch.action[:, :-1]], 1
         )
         xs = (emb, prev_action, batch.is_first, batch.context)
-        return rssm_lib.observe(rssm, params["rssm"], *map(_time_major, xs), key=key)
+        return rssm_lib.observe(
+            rssm, params["rssm"], *map(_time_major, xs), key=key, unroll=m.scan_unroll
+        )
 
     def observe(params, batch: Transition, key) -> RSSMState:
         post, _ = posterior(params, batch, key)
@@ -209,7 +213,7 @@ def make_world_model(
 
     def imagine(params, start, policy, context, horizon, key):
         return rssm_lib.imagine(
-            rssm, params["rssm"], start, policy, context, horizon, key
+            rssm, params["rssm"], start, policy, context, horizon, key, m.scan_unroll
         )
 
     def imagine_with_actions(params, start, actions, context, key):

@@ -127,8 +127,14 @@ def test_observe_scan_equals_obs_step_loop():
     latent, keys = wm.initial(params, B), jax.random.split(key, T)
     for t in range(T):
         xs = (prev_action[:, t], embed[:, t], batch.is_first[:, t], batch.context[:, t])
-        latent, _ = obs_step(params, latent, *xs, keys[t])
+        latent = obs_step(params, latent, *xs, keys[t])
         assert_trees_close(latent, jax.tree.map(lambda x, t=t: x[:, t], post), 1e-5)
+    # An unrolled scan is the same computation, and so is the whole loss.
+    cfg4 = parse(["model=debug", "mode=crssm", "model.scan_unroll=4"])
+    wm4 = make_agent(cfg4, *SIZES["discrete"], True, False, C).wm
+    assert_trees_close(post, jax.jit(wm4.observe)(params, batch, key), 1e-5)
+    loss1, loss4 = (jax.jit(w.loss)(params, batch, key)[0] for w in (wm, wm4))
+    np.testing.assert_allclose(loss1, loss4, rtol=1e-5)
 
 
 def test_is_first_resets_to_learned_initial_state():
@@ -160,7 +166,7 @@ def test_is_first_resets_to_learned_initial_state():
     fresh = wm.obs_step(params, init, 0 * action, embed, zeros, ctx, ks[5])
     assert_trees_close(reset, fresh, 1e-6)
     kept = wm.obs_step(params, prev, action, embed, zeros, ctx, ks[5])
-    assert np.abs(np.asarray(kept[0].deter - reset[0].deter)).max() > 1e-3
+    assert np.abs(np.asarray(kept.deter - reset.deter)).max() > 1e-3
 
 
 def _context_outputs(agent, state, context, key):
