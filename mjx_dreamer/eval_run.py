@@ -34,7 +34,7 @@ def load_run(run_dir: str):
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
     template = jax.eval_shape(program.init, keys, pools)
-    runner, meta = io.load_checkpoint(run_dir, template)
+    runner, meta = io.load_runner(run_dir, template)
     return cfg, env, program, runner, meta
 
 

@@ -10,6 +10,7 @@ from typing import Any
 import jax
 from flax import serialization
 
+from mjx_dreamer import replay as rb
 from mjx_dreamer import sharding
 
 CHECKPOINT = "checkpoint.msgpack"
@@ -59,7 +60,10 @@ def save_checkpoint(run_dir: str, tree: Any, meta: dict) -> str:
 
 
 def load_checkpoint(run_dir: str, template: Any) -> tuple[Any, dict]:
-    """Restore a pytree shaped like `template` (arrays or ShapeDtypeStructs) and its meta."""
+    """Restore a pytree shaped like `template` (arrays or ShapeDtypeStructs) and its meta.
+
+    `template` may be a function of the stored meta that returns the template.
+    """
     path = os.path.join(run_dir, CHECKPOINT)
     if not os.path.isfile(path):
         raise CheckpointError(f"no checkpoint at {path}")
@@ -72,6 +76,8 @@ def load_checkpoint(run_dir: str, template: Any) -> tuple[Any, dict]:
         raise CheckpointError(
             f"corrupt checkpoint {path}: {type(e).__name__}"
         ) from None
+    if callable(template):
+        template = template(meta)
     specs, treedef = jax.tree.flatten(template)
     if len(stored) != len(specs):
         raise CheckpointError(
@@ -88,6 +94,35 @@ def load_checkpoint(run_dir: str, template: Any) -> tuple[Any, dict]:
             )
         leaves.append(x)
     return jax.tree.unflatten(treedef, leaves), meta
+
+
+def save_runner(run_dir: str, runner, meta: dict) -> None:
+    """Checkpoint the runner with only the written rows of each replay ring."""
+    host = sharding.to_host(runner)
+    replay = rb.trim(host.replay)
+    rows = jax.tree.leaves(replay.data)[0].shape[1]
+    save_checkpoint(run_dir, host._replace(replay=replay), meta | {"rows": rows})
+
+
+def load_runner(run_dir: str, template):
+    """Restore a `save_runner` checkpoint into `template`'s shapes (its ring may be larger)."""
+    ring = template.replay.data
+    capacity = jax.tree.leaves(ring)[0].shape[1]
+
+    def stored(meta: dict):  # older checkpoints hold the whole ring
+        rows = meta.get("rows", capacity)
+        if rows > capacity:
+            raise CheckpointError(
+                f"checkpoint in {run_dir} holds {rows} replay rows per env, more than "
+                f"this config's ring of {capacity}"
+            )
+        cut = lambda s: jax.ShapeDtypeStruct((s.shape[0], rows, *s.shape[2:]), s.dtype)
+        return template._replace(
+            replay=template.replay.replace(data=jax.tree.map(cut, ring))
+        )
+
+    runner, meta = load_checkpoint(run_dir, stored)
+    return runner._replace(replay=rb.untrim(runner.replay, capacity)), meta
 
 
 class JsonlWriter:

@@ -6,6 +6,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 Array = jax.Array
@@ -61,3 +62,43 @@ def sample(replay: Replay, key: Array, batch: int, length: int) -> Transition:
     out = jax.tree.map(lambda buf: buf[rows, env[:, None]], replay.data)
     # DreamerV3 forces the first row of every window to start a sequence.
     return out._replace(is_first=out.is_first.at[:, 0].set(True))
+
+
+# --- checkpoint form (host numpy, a leading agent axis: leaves [G, cap, N, ...]) -------
+
+
+def filled_rows(replay: Replay) -> int:
+    """Rows any agent has written: the rest of the ring is still all zeros."""
+    return int(np.max(np.asarray(replay.size)))
+
+
+def trim(replay: Replay) -> Replay:
+    """Drop the never-written tail of the ring (a checkpoint early in a run is small)."""
+    rows = filled_rows(replay)
+    return replay.replace(data=jax.tree.map(lambda x: x[:, :rows], replay.data))
+
+
+def untrim(replay: Replay, capacity: int) -> Replay:
+    """Inverse of `trim` into a ring of `capacity` rows (more if the run was extended).
+
+    Same capacity: zero rows are appended back, bit-identical to the saved ring. A
+    larger one (train.steps grew on resume): rows are put in time order, head after.
+    """
+    rows = jax.tree.leaves(replay.data)[0].shape[1]
+    if capacity < rows:
+        raise ValueError(f"replay of {rows} rows does not fit {capacity}")
+    pos, size = np.asarray(replay.pos), np.asarray(replay.size)
+    if capacity > rows > 0:  # the oldest row (at pos in a full ring) becomes row 0
+        start = (pos - size) % rows
+        order = (start[:, None] + np.arange(rows)[None]) % rows  # [G, rows]
+        take = lambda x: np.take_along_axis(
+            x, order.reshape(order.shape + (1,) * (x.ndim - 2)), axis=1
+        )
+        replay = replay.replace(data=jax.tree.map(take, replay.data), pos=size.copy())
+
+    def pad(x):
+        return np.concatenate(
+            [x, np.zeros((x.shape[0], capacity - rows, *x.shape[2:]), x.dtype)], 1
+        )
+
+    return replay.replace(data=jax.tree.map(pad, replay.data))

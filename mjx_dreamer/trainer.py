@@ -147,8 +147,9 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
     total_chunks = num_chunks(cfg)
 
     if cfg.resume:
-        template = jax.eval_shape(program.init, keys, pools)
-        runner, meta = io.load_checkpoint(run_dir, template)
+        runner, meta = io.load_runner(
+            run_dir, jax.eval_shape(program.init, keys, pools)
+        )
         chunk, env_steps = meta["chunk"], meta["env_steps"]
         log.truncate_after("env_steps", env_steps)
     else:
@@ -167,7 +168,7 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
                 **means,
             }
         )
-        io.save_checkpoint(run_dir, runner, {"chunk": 0, "env_steps": env_steps})
+        io.save_runner(run_dir, runner, {"chunk": 0, "env_steps": env_steps})
     last_good = env_steps
     tb, bar = (
         (_tensorboard(run_dir), _progress(cfg, env_steps)) if main else (None,) * 2
@@ -198,7 +199,7 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
                         tb.add_scalar(k, v, env_steps)
                 tb.add_scalar("env/fps", fps, env_steps)
             if chunk % cfg.train.checkpoint_every == 0 or chunk == total_chunks:
-                io.save_checkpoint(
+                io.save_runner(
                     run_dir, runner, {"chunk": chunk, "env_steps": env_steps}
                 )
                 last_good = env_steps

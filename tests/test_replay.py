@@ -55,3 +55,33 @@ def test_partially_filled_ring_samples_only_written_rows():
     step = np.asarray(batch.reward)
     assert step.min() >= 0 and step.max() <= 5
     assert set(np.unique(step[:, 0])) == {0.0, 1.0, 2.0}
+
+
+def _batched(replay):
+    """Host form with a leading agent axis of 2 (as checkpoints store it)."""
+    return jax.tree.map(lambda x: np.stack([np.asarray(x)] * 2), replay)
+
+
+def _assert_same(a, b):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_trim_keeps_only_written_rows_and_untrim_restores_bit_exactly():
+    part = _batched(_fill(cap=50, n=3, rows=7))
+    small = rb.trim(part)
+    assert small.data.obs.shape == (2, 7, 3, 3)
+    _assert_same(rb.untrim(small, 50), part)
+    full = _batched(_fill(cap=5, n=3, rows=7))  # wrapped: nothing to drop
+    assert rb.trim(full).data.obs.shape == (2, 5, 3, 3)
+    _assert_same(rb.untrim(rb.trim(full), 5), full)
+
+
+def test_untrim_into_a_larger_ring_keeps_time_order():
+    # A full ring of 5 (rows 2..6, head at 2) grown to 8 holds what a ring of 8 that
+    # saw only rows 2..6 holds, so an extended run samples the same history.
+    grown = rb.untrim(rb.trim(_batched(_fill(cap=5, n=3, rows=7))), 8)
+    ref = rb.init(_row(3, 0.0), 8)
+    for i in range(2, 7):
+        ref = rb.add(ref, _row(3, float(i)))
+    _assert_same(grown, _batched(ref))

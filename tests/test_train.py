@@ -58,6 +58,11 @@ def test_run_dir_contents_and_metrics(full_run):
         assert len(r["per_agent"]["wm/loss"]) == 2
     cfg = C.from_dict(json.load(open(os.path.join(full_run, "config.json"))))
     assert cfg.seeds == (0, 42) and cfg.mode == "crssm"
+    # The checkpoint holds the 31 + 3 x 10 written replay rows, not the 2500-row ring.
+    leaves, meta = _leaves(full_run)
+    assert meta["rows"] == 61
+    ring = cfg.capacity // cfg.env.num_envs
+    assert ring == 2500 and not any(x.shape[1:2] == (ring,) for x in leaves.values())
 
 
 def test_resume_is_bit_exact(full_run, tmp_path):
