@@ -28,7 +28,7 @@ for step in "$@"; do
     trainw) timeout 240 python3 bench/train.py --agents 1,10 --chunks 2 --suffix=-walker --out "$OUT" env=walker ;;
     eval) timeout 200 python3 bench/eval.py --env walker --agents 1,10 --episodes 50 --out "$OUT" ;;
     ab:*) IFS=: read -r _ suf ovr <<<"$step"
-      timeout 170 python3 bench/train.py --agents 1,40 --chunks 1 --no-flops \
+      timeout 200 python3 bench/train.py --agents 1,40 --chunks 1 --no-flops \
         --suffix="-ab$suf" --out "$OUT" ${ovr//+/ } ;;
     old:*) (cd .old && PYTHONPATH=/tmp/site:$PWD timeout 170 python3 bench/train.py \
         --agents 1,40 --chunks 1 --suffix="-ab${step#old:}" --out "$OUT") ;;
