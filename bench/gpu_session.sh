@@ -6,7 +6,7 @@
 #          old:<suffix>  (the same, from the older tree carried in .old/, for before/after)
 #          bgcart:<override+...>  (start the paper-config hidden CartPole run, 3 seeds, in
 #                                  the background: it outlives this call on a warm machine)
-#          watch:<secs>  (wait for that run to end, at most secs; copy its metrics to $OUT)
+#          watch:<secs>  (wait for that run to end, until this script has run secs; copy its metrics)
 set -uo pipefail
 export GIT_COMMIT="$1"; shift
 # A warm machine keeps /tmp/site: reinstalling under a running background job could break it.
@@ -36,7 +36,7 @@ for step in "$@"; do
       setsid nohup python3 train.py env=cartpole mode=hidden setting=dual seeds=0,42,1337 \
         train.checkpoint_every=20 run_dir=$bg progress=false ${ovr//+/ } >$bg.log 2>&1 &
       echo $! >$bg.pid ;;
-    watch:*) end=$((SECONDS + ${step#watch:})); bg=/tmp/gpu-cartpole
+    watch:*) end=${step#watch:}; bg=/tmp/gpu-cartpole  # until this script has run secs
       while kill -0 "$(cat $bg.pid)" 2>/dev/null && [ $SECONDS -lt $end ]; do sleep 5; done
       kill -0 "$(cat $bg.pid)" 2>/dev/null && echo "still running" || echo "run ended"
       tail -3 $bg.log; cp $bg/metrics.jsonl "$OUT/cartpole-metrics.jsonl"; cp $bg.log "$OUT/" ;;
