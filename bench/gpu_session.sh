@@ -4,7 +4,7 @@
 #   steps: envs train trainbf16 profile trainw eval cartpole:<secs>
 #          ab:<suffix>:<override+override...>  (1 and 40 agents, one chunk, no FLOP count)
 #          old:<suffix>  (the same, from the older tree carried in .old/, for before/after)
-#          bgcart:<override+...>  (start the paper-config hidden CartPole run, 3 seeds, in
+#          bgcart:<override+...>  (start the paper-config hidden CartPole run, 2 seeds, in
 #                                  the background: it outlives this call on a warm machine)
 #          watch:<secs>  (wait for that run to end, until this script has run secs; copy its metrics)
 set -uo pipefail
@@ -33,7 +33,7 @@ for step in "$@"; do
     old:*) (cd .old && PYTHONPATH=/tmp/site:$PWD timeout 170 python3 bench/train.py \
         --agents 1,40 --chunks 1 --suffix="-ab${step#old:}" --out "$OUT") ;;
     bgcart:*) ovr="${step#bgcart:}"; bg=/tmp/gpu-cartpole
-      setsid nohup python3 train.py env=cartpole mode=hidden setting=dual seeds=0,42,1337 \
+      setsid nohup python3 train.py env=cartpole mode=hidden setting=dual seeds=0,42 \
         train.checkpoint_every=20 run_dir=$bg progress=false ${ovr//+/ } >$bg.log 2>&1 &
       echo $! >$bg.pid ;;
     watch:*) end=${step#watch:}; bg=/tmp/gpu-cartpole  # until this script has run secs
