@@ -2,7 +2,7 @@
 # One device call: install the carried wheels, then run the named steps, writing to $OUT.
 # usage: bash bench/gpu_session.sh <commit> step [step ...]
 #   steps: envs train trainbf16 profile trainw eval cartpole:<secs>
-#          ab:<suffix>:<override+override...>  (1 and 40 agents, one chunk, no FLOP count)
+#          ab:<suffix>:<override+override...>  (1 and 40 agents, 2 timed chunks, no FLOP count)
 #          old:<suffix>  (the same, from the older tree carried in .old/, for before/after)
 #          bgcart:<override+...>  (start the paper-config hidden CartPole run, 2 seeds, in
 #                                  the background: it outlives this call on a warm machine)
@@ -28,10 +28,10 @@ for step in "$@"; do
     trainw) timeout 240 python3 bench/train.py --agents 1,10 --chunks 2 --suffix=-walker --out "$OUT" env=walker ;;
     eval) timeout 200 python3 bench/eval.py --env walker --agents 1,10 --episodes 50 --out "$OUT" ;;
     ab:*) IFS=: read -r _ suf ovr <<<"$step"
-      timeout 200 python3 bench/train.py --agents 1,40 --chunks 1 --no-flops \
+      timeout 200 python3 bench/train.py --agents 1,40 --chunks 2 --no-flops \
         --suffix="-ab$suf" --out "$OUT" ${ovr//+/ } ;;
     old:*) (cd .old && PYTHONPATH=/tmp/site:$PWD timeout 170 python3 bench/train.py \
-        --agents 1,40 --chunks 1 --suffix="-ab${step#old:}" --out "$OUT") ;;
+        --agents 1,40 --chunks 2 --suffix="-ab${step#old:}" --out "$OUT") ;;
     bgcart:*) ovr="${step#bgcart:}"; bg=/tmp/gpu-cartpole
       setsid nohup python3 train.py env=cartpole mode=hidden setting=dual seeds=0,42 \
         train.checkpoint_every=20 run_dir=$bg progress=false ${ovr//+/ } >$bg.log 2>&1 &
