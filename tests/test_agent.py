@@ -328,3 +328,29 @@ def test_vmapped_update_matches_separate():
             np.testing.assert_allclose(
                 vmetrics[k][i], v, rtol=1e-5, atol=1e-6, err_msg=k
             )
+
+
+def test_bfloat16_compute_keeps_float32_params_and_the_same_losses():
+    # method.md 8: bf16 compute, f32 params; the GPU preset runs this way.
+    cfg, agent, _, _ = build("crssm", "continuous")
+    cfg16 = parse(["model=debug", "mode=crssm", "model.compute_dtype=bfloat16"])
+    agent16 = make_agent(cfg16, *SIZES["continuous"], False, False, C)
+    state = perturbed(agent.init(jax.random.PRNGKey(0)), jax.random.PRNGKey(1))
+    batch = random_batch(jax.random.PRNGKey(2), cfg, "continuous")
+    key = jax.random.PRNGKey(3)
+    (l32, (_, m32)), (l16, (_, m16)) = (
+        jax.jit(a.wm.loss)(state.wm, batch, key) for a in (agent, agent16)
+    )
+    np.testing.assert_allclose(l16, l32, rtol=0.03)
+    assert float(l16) != float(l32)  # bf16 really ran: rounding moves the loss
+    for k in ("wm/loss_obs", "wm/loss_reward", "wm/loss_cont"):
+        np.testing.assert_allclose(m16[k], m32[k], rtol=0.05, err_msg=k)
+    new, metrics = jax.jit(agent16.update)(state, batch, key)
+    assert all(np.isfinite(np.asarray(v)).all() for v in metrics.values())
+    for x in jax.tree.leaves((new.wm, new.actor, new.critic)):
+        assert x.dtype == jnp.float32
+    moved = [
+        np.abs(np.asarray(a - b)).max()
+        for a, b in zip(jax.tree.leaves(new.wm), jax.tree.leaves(state.wm), strict=True)
+    ]
+    assert max(moved) > 0
