@@ -93,9 +93,7 @@ class WorldModel(NamedTuple):
     init: Callable  # (key) -> params
     embed: Callable  # (params, obs, image, context) -> [..., E]
     initial: Callable  # (params, n) -> RSSMState [n, ...]
-    obs_step: (
-        Callable  # (params, prev, prev_action, embed, is_first, context, key) -> post
-    )
+    obs_step: Callable  # (params, prev, prev_action, embed, is_first, ctx, key) -> post
     img_step: Callable  # (params, prev, action, context, key) -> RSSMState
     features: Callable  # (state, context) -> [..., F]
     reward: Callable  # (params, state, context) -> mean reward [...]
