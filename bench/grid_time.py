@@ -25,31 +25,22 @@ import jax  # noqa: E402
 
 import envs  # noqa: E402
 from bench.common import write_result  # noqa: E402
-from bench.train import PEAK_TFLOPS  # noqa: E402
+from bench.train import PEAK_TFLOPS, update_flops  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
-from mjx_dreamer import replay as rb  # noqa: E402
 from mjx_dreamer.train_loop import make_program, training_pools  # noqa: E402
 
 MAIN_RUNS = 100  # (1 default + 3 settings x 3 modes) x 10 seeds, per task and modality
 EXPERT_RUNS = 21 * 5  # featurized only
 
 
-def update_flops(env_name: str, obs: str) -> float:
+def paper_update_flops(env_name: str, obs: str) -> float:
     """XLA's FLOPs of one paper-config update of one agent (abstract shapes, CPU)."""
     cfg = C.parse([f"env={env_name}", f"env.obs={obs}", "mode=crssm"])
     cfg = dataclasses.replace(cfg, seeds=(0,), progress=False, devices=1)
     env = envs.make(cfg.env.name, cfg.env.obs, cfg.env.dynamics)
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
-    runner = jax.eval_shape(program.init, keys, pools)
-    one = lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype)
-    state, replay = jax.tree.map(one, runner.agent), jax.tree.map(one, runner.replay)
-    key = jax.eval_shape(lambda: jax.random.PRNGKey(0))
-    t = cfg.train
-    batch = jax.eval_shape(lambda r, k: rb.sample(r, k, t.batch, t.length), replay, key)
-    cost = jax.jit(program.agent.update).lower(state, batch, key).compile()
-    cost = cost.cost_analysis()
-    return float((cost[0] if isinstance(cost, list) else cost)["flops"])
+    return update_flops(program, jax.eval_shape(program.init, keys, pools), cfg)
 
 
 def main() -> None:
@@ -65,7 +56,7 @@ def main() -> None:
     cells = []
     for env_name in ("cartpole", "walker"):
         for obs in ("features", "pixels"):
-            flops = update_flops(env_name, obs)
+            flops = paper_update_flops(env_name, obs)
             runs = MAIN_RUNS + (EXPERT_RUNS if obs == "features" else 0)
             updates = runs * C.ENV_BUDGET[env_name] // 2
             cells.append(

@@ -33,17 +33,21 @@ PEAK_TFLOPS = {"H100": (989.0, 495.0, 67.0), "H200": (989.0, 495.0, 67.0)}
 
 
 def update_flops(program, runner, cfg) -> float | None:
-    """XLA's FLOP count of one agent update (one agent, batch B x T)."""
-    state = jax.tree.map(lambda x: x[0], runner.agent)
-    replay = jax.tree.map(lambda x: x[0], runner.replay)
-    batch = rb.sample(replay, jax.random.PRNGKey(0), cfg.train.batch, cfg.train.length)
-    # Counted on the CPU backend: its cost analysis multiplies scan bodies by their
-    # trip counts, while the GPU one counted the paper update as 87.6 GFLOP instead of
-    # 394 (about 400 by hand), i.e. the scanned RSSM / imagination steps once.
-    args = (state, batch, jax.random.PRNGKey(1))
+    """XLA's FLOP count of one agent update (batch B x T); `runner` may be abstract."""
+    # Only shapes are needed. Counted on the CPU backend: its cost analysis multiplies
+    # scan bodies by their trip counts, while the GPU one counted the paper update as
+    # 87.6 GFLOP instead of 394 (about 400 by hand), i.e. the scanned steps once.
+    one = lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype)
+    state, replay = jax.tree.map(one, runner.agent), jax.tree.map(one, runner.replay)
+    key = jax.eval_shape(lambda: jax.random.PRNGKey(0))
+    t = cfg.train
+    batch = jax.eval_shape(lambda r, k: rb.sample(r, k, t.batch, t.length), replay, key)
+    args = (state, batch, key)
     count = lambda a: jax.jit(program.agent.update).lower(*a).compile().cost_analysis()
+    cpu = jax.sharding.SingleDeviceSharding(jax.devices("cpu")[0])
+    on_cpu = lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=cpu)
     try:
-        cost = count(jax.device_put(args, jax.devices("cpu")[0]))
+        cost = count(jax.tree.map(on_cpu, args))
     except Exception as e:  # e.g. constants committed to the GPU: count there instead
         print(f"warning: FLOPs counted on {jax.default_backend()} ({e})"[:300])
         cost = count(args)
