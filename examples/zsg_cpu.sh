@@ -8,14 +8,15 @@
 # experts and normalises by CartPole's maximum return, 500, which the paper's experts
 # reach in every expert context (benchmark.md 12); EXPERTS=trained trains one seed per
 # expert context instead (about 50 more minutes on 2 cores). About 1.5 h on 2 cores with
-# EXPERTS=max; pass e.g. steps=8000 for a shorter study.
+# EXPERTS=max; pass e.g. steps=8000 for a shorter study. SETTINGS (default
+# single_0,single_1) and SEEDS (default 0,42,1337,13,71) pick the settings and seeds.
 set -euo pipefail
 out=${1:-runs/zsg-cpu}
 shift || true
-common="env=cartpole model=cpu seeds=0,42,1337,13,71 progress=false $*"
+common="env=cartpole model=cpu seeds=${SEEDS:-0,42,1337,13,71} progress=false $*"
 python train.py $common mode=default setting=default run_dir="$out/default"
 for m in hidden concat crssm; do
-  python train.py $common mode=$m setting=single_0,single_1 run_dir="$out/$m"
+  python train.py $common mode=$m setting="${SETTINGS:-single_0,single_1}" run_dir="$out/$m"
 done
 runs="$out/default $out/hidden $out/concat $out/crssm"
 if [ "${EXPERTS:-max}" = trained ]; then
