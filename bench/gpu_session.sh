@@ -6,7 +6,9 @@
 #          old:<suffix>  (the same, from the older tree carried in .old/, for before/after)
 #          bgcart:<override+...>  (start the paper-config hidden CartPole run, 2 seeds, in
 #                                  the background: it outlives this call on a warm machine)
-#          watch:<secs>  (wait for that run to end, until this script has run secs; copy its metrics)
+#          watch:<secs>[:<target>]  (wait for that run to end, until this script has run secs,
+#                                   or until every seed's chunk return has reached target; copy its metrics)
+#          stop  (end that background run, e.g. before timing something)
 set -uo pipefail
 export GIT_COMMIT="$1"; shift
 # A warm machine keeps /tmp/site: reinstalling under a running background job could break it.
@@ -36,10 +38,13 @@ for step in "$@"; do
       setsid nohup python3 train.py env=cartpole mode=hidden setting=dual seeds=0,42 \
         train.checkpoint_every=20 run_dir=$bg progress=false ${ovr//+/ } >$bg.log 2>&1 &
       echo $! >$bg.pid ;;
-    watch:*) end=${step#watch:}; bg=/tmp/gpu-cartpole  # until this script has run secs
-      while kill -0 "$(cat $bg.pid)" 2>/dev/null && [ $SECONDS -lt $end ]; do sleep 5; done
+    watch:*) IFS=: read -r _ end target <<<"$step"; bg=/tmp/gpu-cartpole
+      while kill -0 "$(cat $bg.pid)" 2>/dev/null && [ $SECONDS -lt "$end" ]; do
+        [ -n "$target" ] && python3 bench/hit.py $bg/metrics.jsonl "$target" && break
+        sleep 5; done
       kill -0 "$(cat $bg.pid)" 2>/dev/null && echo "still running" || echo "run ended"
       tail -3 $bg.log; cp $bg/metrics.jsonl "$OUT/cartpole-metrics.jsonl"; cp $bg.log "$OUT/" ;;
+    stop) kill -- -"$(cat /tmp/gpu-cartpole.pid)" 2>/dev/null; sleep 3; echo "stopped the background run" ;;
     cartpole*) # cartpole:<seconds>: train/resume the paper-config hidden CartPole run (3 seeds)
       secs="${step#cartpole:}"; d=runs/gpu-cartpole-hidden
       if [ -f "$d/config.json" ]; then args="resume=$d"; else
