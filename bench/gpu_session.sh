@@ -6,6 +6,7 @@
 #          old:<suffix>  (the same, from the older tree carried in .old/, for before/after)
 #          bgcart:<override+...>  (start the paper-config hidden CartPole run, 2 seeds, in
 #                                  the background: it outlives this call on a warm machine)
+#          bgwalker:<override+...>  (the same for the paper-config Walker check, 1 seed)
 #          watch:<secs>[:<target>]  (wait for that run to end, until this script has run secs,
 #                                   or until every seed's chunk return has reached target; copy its metrics)
 #          stop  (end that background run, e.g. before timing something)
@@ -34,9 +35,11 @@ for step in "$@"; do
         --suffix="-ab$suf" --out "$OUT" ${ovr//+/ } ;;
     old:*) (cd .old && PYTHONPATH=/tmp/site:$PWD timeout 170 python3 bench/train.py \
         --agents 1,40 --chunks 2 --suffix="-ab${step#old:}" --out "$OUT") ;;
-    bgcart:*) ovr="${step#bgcart:}"; bg=/tmp/gpu-cartpole
-      setsid nohup python3 train.py env=cartpole mode=hidden setting=dual seeds=0,42 \
-        train.checkpoint_every=20 run_dir=$bg progress=false ${ovr//+/ } >$bg.log 2>&1 &
+    bgcart:*|bgwalker:*) ovr="${step#*:}"; bg=/tmp/gpu-cartpole  # one background run at a time
+      if [ "${step%%:*}" = bgcart ]; then run="env=cartpole mode=hidden setting=dual seeds=0,42"
+      else run="env=walker mode=default setting=default seeds=0"; fi  # the Walker check: 100k steps
+      setsid nohup python3 train.py $run train.checkpoint_every=20 run_dir=$bg progress=false \
+        ${ovr//+/ } >$bg.log 2>&1 &
       echo $! >$bg.pid ;;
     watch:*) IFS=: read -r _ end target <<<"$step"; bg=/tmp/gpu-cartpole
       while kill -0 "$(cat $bg.pid)" 2>/dev/null && [ $SECONDS -lt "$end" ]; do
