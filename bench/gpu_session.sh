@@ -17,6 +17,7 @@ export GIT_COMMIT="$1"; shift
   --no-cache-dir --upgrade --target /tmp/site .whl/*.whl || exit 1
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 export XLA_PYTHON_CLIENT_PREALLOCATE=false
+bg=/tmp/gpu-bg  # the one background run (bgcart / bgwalker), watched by watch, ended by stop
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 python3 -c "import jax; print(jax.__version__, jax.devices())"
 for step in "$@"; do
@@ -35,19 +36,19 @@ for step in "$@"; do
         --suffix="-ab$suf" --out "$OUT" ${ovr//+/ } ;;
     old:*) (cd .old && PYTHONPATH=/tmp/site:$PWD timeout 170 python3 bench/train.py \
         --agents 1,40 --chunks 2 --suffix="-ab${step#old:}" --out "$OUT") ;;
-    bgcart:*|bgwalker:*) ovr="${step#*:}"; bg=/tmp/gpu-cartpole  # one background run at a time
+    bgcart:*|bgwalker:*) ovr="${step#*:}"
       if [ "${step%%:*}" = bgcart ]; then run="env=cartpole mode=hidden setting=dual seeds=0,42"
       else run="env=walker mode=default setting=default seeds=0"; fi  # the Walker check: 100k steps
       setsid nohup python3 train.py $run train.checkpoint_every=20 run_dir=$bg progress=false \
         ${ovr//+/ } >$bg.log 2>&1 &
       echo $! >$bg.pid ;;
-    watch:*) IFS=: read -r _ end target <<<"$step"; bg=/tmp/gpu-cartpole
+    watch:*) IFS=: read -r _ end target <<<"$step"
       while kill -0 "$(cat $bg.pid)" 2>/dev/null && [ $SECONDS -lt "$end" ]; do
         [ -n "$target" ] && python3 bench/hit.py $bg/metrics.jsonl "$target" && break
         sleep 5; done
       kill -0 "$(cat $bg.pid)" 2>/dev/null && echo "still running" || echo "run ended"
-      tail -3 $bg.log; cp $bg/metrics.jsonl "$OUT/cartpole-metrics.jsonl"; cp $bg.log "$OUT/" ;;
-    stop) kill -- -"$(cat /tmp/gpu-cartpole.pid)" 2>/dev/null; sleep 3; echo "stopped the background run" ;;
+      tail -3 $bg.log; cp $bg/metrics.jsonl "$OUT/bg-metrics.jsonl"; cp $bg.log "$OUT/" ;;
+    stop) kill -- -"$(cat $bg.pid)" 2>/dev/null; sleep 3; echo "stopped the background run" ;;
     cartpole*) # cartpole:<seconds>: train/resume the paper-config hidden CartPole run (3 seeds)
       secs="${step#cartpole:}"; d=runs/gpu-cartpole-hidden
       if [ -f "$d/config.json" ]; then args="resume=$d"; else
