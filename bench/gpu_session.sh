@@ -3,7 +3,8 @@
 # usage: bash bench/gpu_session.sh <commit> step [step ...]
 #   steps: envs train trainbf16 profile trainw eval cartpole:<secs>
 #          ab:<suffix>:<override+override...>  (1 and 40 agents, 2 timed chunks, no FLOP count)
-#          old:<suffix>  (the same, from the older tree carried in .old/, for before/after)
+#          old:<suffix>:<override+...>  (the same, from the older tree carried in .old/)
+#          trace:<agents>:<override+...>  (device kernel time of one update, by kernel)
 #          bgcart:<override+...>  (start the paper-config hidden CartPole run, 2 seeds, in
 #                                  the background: it outlives this call on a warm machine)
 #          bgwalker:<override+...>  (the same for the paper-config Walker check, 1 seed)
@@ -34,8 +35,12 @@ for step in "$@"; do
     ab:*) IFS=: read -r _ suf ovr <<<"$step"
       timeout 200 python3 bench/train.py --agents 1,40 --chunks 2 --no-flops \
         --suffix="-ab$suf" --out "$OUT" ${ovr//+/ } ;;
-    old:*) (cd .old && PYTHONPATH=/tmp/site:$PWD timeout 170 python3 bench/train.py \
-        --agents 1,40 --chunks 2 --suffix="-ab${step#old:}" --out "$OUT") ;;
+    old:*) IFS=: read -r _ suf ovr <<<"$step"
+      (cd .old && PYTHONPATH=/tmp/site:$PWD timeout 200 python3 bench/train.py \
+        --agents 1,40 --chunks 2 --no-flops --suffix="-ab$suf" --out "$OUT" ${ovr//+/ }) ;;
+    trace:*) IFS=: read -r _ g ovr <<<"$step"  # kernel time by name / class, G agents
+      timeout 240 python3 bench/trace_update.py --agents "$g" --suffix="-$g" --out "$OUT" \
+        ${ovr//+/ } ;;
     bgcart:*|bgwalker:*) ovr="${step#*:}"
       if [ "${step%%:*}" = bgcart ]; then run="env=cartpole mode=hidden setting=dual seeds=0,42"
       else run="env=walker mode=default setting=default seeds=0"; fi  # the Walker check: 100k steps

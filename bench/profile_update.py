@@ -42,13 +42,18 @@ def timeit(fn, *args, repeats: int) -> float:
     return (time.time() - t0) / repeats
 
 
-def profile(base: C.Config, agents: int, repeats: int) -> dict:
+def prefilled(base: C.Config, agents: int):
+    """-> (cfg, program, runner) for `agents` vmapped agents with a prefilled replay."""
     cfg = dataclasses.replace(base, seeds=tuple(range(agents)), progress=False)
     env = envs.make(cfg.env.name, cfg.env.obs, cfg.env.dynamics)
     program = make_program(cfg, env)
-    agent, t, H = program.agent, cfg.train, cfg.model.horizon
     keys, pools = training_pools(cfg, env)
-    runner = program.prefill(program.init(keys, pools))[0]
+    return cfg, program, program.prefill(program.init(keys, pools))[0]
+
+
+def profile(base: C.Config, agents: int, repeats: int) -> dict:
+    cfg, program, runner = prefilled(base, agents)
+    agent, t, H = program.agent, cfg.train, cfg.model.horizon
     mesh = program.mesh
 
     def sample(replay, key):

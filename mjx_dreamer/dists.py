@@ -29,9 +29,17 @@ def unimix(logits: Array, mix: float) -> Array:
 
 
 def onehot_sample(key: Array, logits: Array) -> Array:
-    """[..., K] logits -> an exact one-hot sample [..., K] (no gradient)."""
-    idx = jax.random.categorical(key, logits, -1)
-    return jax.nn.one_hot(idx, logits.shape[-1], dtype=jnp.float32)
+    """[..., K] logits -> an exact one-hot sample [..., K] (no gradient).
+
+    Inverse CDF with one uniform per distribution, not Gumbel-max's K: the latents are
+    32 x 32 over every imagined step, and K random numbers and two logs per class were
+    4.5x the time of this on a CPU (16k x 32 x 32: 346 vs 77 ms).
+    """
+    k = logits.shape[-1]
+    cdf = jnp.cumsum(jax.nn.softmax(sg(logits).astype(jnp.float32), -1), -1)
+    u = jax.random.uniform(key, logits.shape[:-1] + (1,)) * cdf[..., -1:]
+    idx = jnp.minimum((cdf <= u).sum(-1), k - 1)  # the min guards the rounding at u ~ 1
+    return jax.nn.one_hot(idx, k, dtype=jnp.float32)
 
 
 def straight_through(sample: Array, logits: Array) -> Array:

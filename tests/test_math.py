@@ -111,6 +111,23 @@ def test_percentile_retnorm():
     )
 
 
+def test_onehot_sample_frequencies_match_the_probabilities():
+    # Two distributions, one with a near-zero class (unimix floor) and one peaked.
+    logits = dists.unimix(
+        jnp.array([[0.0, 1.0, 2.0, -40.0], [5.0, 0.0, 0.0, 0.0]]), 0.01
+    )
+    n = 100_000
+    keys = jax.random.split(jax.random.PRNGKey(7), n)
+    samples = jax.vmap(lambda k: dists.onehot_sample(k, logits))(keys)
+    assert samples.shape == (n, 2, 4)
+    np.testing.assert_array_equal(samples.sum(-1), 1.0)
+    freq = np.asarray(samples.mean(0))
+    probs = np.asarray(jnp.exp(logits))
+    # 5 binomial standard errors, plus a small floor for the tiny class.
+    tol = 5 * np.sqrt(probs * (1 - probs) / n) + 1e-4
+    assert np.all(np.abs(freq - probs) < tol), (freq, probs)
+
+
 def test_straight_through_forward_and_gradient():
     logits = jax.random.normal(jax.random.PRNGKey(2), (5, 4, 6))
     key = jax.random.PRNGKey(3)

@@ -1,0 +1,140 @@
+"""Which device kernels one training update of G vmapped agents spends its time in.
+
+    python bench/trace_update.py --agents 40 [key=value ...]
+
+Traces a few updates with the JAX profiler, then sums the device-side events of the
+trace by kernel name and by a coarse class (matmul, fusion, copy, rng, ...). Prints the
+top kernels and writes bench/results/trace-<platform>-<date>.json (the raw trace is too
+big to keep and stays in --trace-dir).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import glob
+import gzip
+import json
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from mjx_dreamer.sharding import use_host_devices  # noqa: E402
+
+use_host_devices()
+import jax  # noqa: E402
+
+from bench.common import write_result  # noqa: E402
+from bench.profile_update import prefilled  # noqa: E402
+from mjx_dreamer import config as C  # noqa: E402
+from mjx_dreamer import replay as rb  # noqa: E402
+from mjx_dreamer.sharding import over_agents  # noqa: E402
+
+CLASSES = (  # first match wins; names as XLA / cuBLAS / cuDNN print them
+    ("matmul", ("gemm", "cublas", "cutlass", "sm90_xmma", "dot", "matmul", "wgmma")),
+    ("rng", ("rng", "threefry", "philox", "random")),
+    ("reduce", ("reduce", "scatter", "sort")),
+    ("copy", ("copy", "memcpy", "memset", "transpose", "dynamic-update", "concat")),
+    ("fusion", ("fusion", "loop_", "input_", "triton")),
+)
+
+
+def kernel_class(name: str) -> str:
+    low = name.lower()
+    for cls, keys in CLASSES:
+        if any(k in low for k in keys):
+            return cls
+    return "other"
+
+
+def device_events(trace: dict) -> list[dict]:
+    """Complete ('X') events of the device processes (GPU streams), else of all."""
+    names = {
+        e["pid"]: e.get("args", {}).get("name", "")
+        for e in trace["traceEvents"]
+        if e.get("ph") == "M" and e.get("name") == "process_name"
+    }
+    dev = {p for p, n in names.items() if "/device:" in n and "CPU" not in n}
+    evs = [e for e in trace["traceEvents"] if e.get("ph") == "X" and "dur" in e]
+    return [e for e in evs if e["pid"] in dev] if dev else evs
+
+
+def summarize(trace: dict, updates: int, top: int) -> dict:
+    """Per-update microseconds by kernel name and by class, biggest first."""
+    by_name: collections.Counter = collections.Counter()
+    count: collections.Counter = collections.Counter()
+    for e in device_events(trace):
+        by_name[e["name"]] += e["dur"] / updates
+        count[e["name"]] += 1
+    by_class: collections.Counter = collections.Counter()
+    for n, us in by_name.items():
+        by_class[kernel_class(n)] += us
+    total = sum(by_name.values())
+    return {
+        "device_us_per_update": total,
+        "by_class_us": dict(by_class.most_common()),
+        "top_kernels": [
+            {"name": n[:160], "us": us, "calls": count[n] / updates}
+            for n, us in by_name.most_common(top)
+        ],
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--agents", type=int, default=40)
+    ap.add_argument("--updates", type=int, default=3)
+    ap.add_argument("--top", type=int, default=40)
+    ap.add_argument("--trace-dir", default="/tmp/mjx-trace")
+    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    ap.add_argument("--suffix", default="")
+    ap.add_argument("overrides", nargs="*")
+    args = ap.parse_args()
+    cfg, program, runner = prefilled(C.parse(args.overrides), args.agents)
+    t, agent = cfg.train, program.agent
+    ks = jax.random.split(jax.random.PRNGKey(0), args.agents)
+    batch = over_agents(lambda r, k: rb.sample(r, k, t.batch, t.length), program.mesh)(
+        runner.replay, ks
+    )
+    update = jax.jit(
+        over_agents(lambda s, b, k: agent.update(s, b, k)[0], program.mesh)
+    )
+    state = jax.block_until_ready(update(runner.agent, batch, ks))  # compile
+    t0 = time.time()
+    with jax.profiler.trace(args.trace_dir, create_perfetto_trace=True):
+        for _ in range(args.updates):
+            state = update(state, batch, ks)
+        jax.block_until_ready(state)
+    wall_ms = 1e3 * (time.time() - t0) / args.updates
+    path = sorted(glob.glob(f"{args.trace_dir}/**/*.trace.json.gz", recursive=True))
+    path = path or sorted(
+        glob.glob(f"{args.trace_dir}/**/perfetto_trace.json.gz", recursive=True)
+    )
+    with gzip.open(path[-1]) as f:
+        summary = summarize(json.load(f), args.updates, args.top)
+    print(
+        f"{args.agents} agents: {wall_ms:.1f} ms per update traced (wall), "
+        f"{summary['device_us_per_update'] / 1e3:.1f} ms of device events"
+    )
+    for cls, us in summary["by_class_us"].items():
+        print(f"  {cls:>8} {us / 1e3:8.2f} ms")
+    for k in summary["top_kernels"][:20]:
+        print(f"  {k['us'] / 1e3:8.2f} ms  x{k['calls']:<5.0f} {k['name'][:100]}")
+    out = write_result(
+        args.out,
+        f"trace{args.suffix}",
+        jax.devices()[0],
+        {
+            "config": C.to_dict(cfg),
+            "agents": args.agents,
+            "wall_ms": wall_ms,
+            **summary,
+        },
+    )
+    print("wrote", out)
+
+
+if __name__ == "__main__":
+    main()
