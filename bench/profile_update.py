@@ -15,6 +15,8 @@ import dataclasses
 import os
 import sys
 import time
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -42,22 +44,33 @@ def timeit(fn, *args, repeats: int) -> float:
     return (time.time() - t0) / repeats
 
 
-def prefilled(base: C.Config, agents: int):
-    """-> (cfg, program, runner) for `agents` vmapped agents with a prefilled replay."""
+class Prefilled(NamedTuple):
+    cfg: C.Config
+    program: Any
+    runner: Any  # the training runner after the random-policy prefill
+    sample: Callable  # (replay, key) -> one agent's batch [B, T, ...]
+    batch: Any  # one sampled batch per agent [G, B, T, ...]
+    keys: jax.Array  # [G] PRNG keys, one per agent
+
+
+def prefilled(base: C.Config, agents: int) -> Prefilled:
+    """`agents` vmapped agents with a prefilled replay and one sampled batch each."""
     cfg = dataclasses.replace(base, seeds=tuple(range(agents)), progress=False)
     env = envs.make(cfg.env.name, cfg.env.obs, cfg.env.dynamics)
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
-    return cfg, program, program.prefill(program.init(keys, pools))[0]
+    runner = program.prefill(program.init(keys, pools))[0]
+    t = cfg.train
+    sample = lambda replay, key: rb.sample(replay, key, t.batch, t.length)
+    ks = jax.random.split(jax.random.PRNGKey(0), agents)
+    batch = over_agents(sample, program.mesh)(runner.replay, ks)
+    return Prefilled(cfg, program, runner, sample, batch, ks)
 
 
 def profile(base: C.Config, agents: int, repeats: int) -> dict:
-    cfg, program, runner = prefilled(base, agents)
-    agent, t, H = program.agent, cfg.train, cfg.model.horizon
+    cfg, program, runner, sample, batch, ks = prefilled(base, agents)
+    agent, H = program.agent, cfg.model.horizon
     mesh = program.mesh
-
-    def sample(replay, key):
-        return rb.sample(replay, key, t.batch, t.length)
 
     def wm_grad(state, batch, key):
         return jax.grad(lambda p: agent.wm.loss(p, batch, key)[0])(state.wm)
@@ -103,8 +116,6 @@ def profile(base: C.Config, agents: int, repeats: int) -> dict:
             agent.behavior.value(state.critic, agent.wm.features(states, c)),
         )
 
-    ks = jax.random.split(jax.random.PRNGKey(0), agents)
-    batch = over_agents(sample, mesh)(runner.replay, ks)
     row = {"agents": agents}
     for name, fn, args in [
         ("sample", sample, (runner.replay, ks)),

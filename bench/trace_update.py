@@ -29,7 +29,6 @@ import jax  # noqa: E402
 from bench.common import write_result  # noqa: E402
 from bench.profile_update import prefilled  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
-from mjx_dreamer import replay as rb  # noqa: E402
 from mjx_dreamer.sharding import over_agents  # noqa: E402
 
 CLASSES = (  # first match wins; names as XLA / cuBLAS / cuDNN print them
@@ -92,12 +91,8 @@ def main() -> None:
     ap.add_argument("--suffix", default="")
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args()
-    cfg, program, runner = prefilled(C.parse(args.overrides), args.agents)
-    t, agent = cfg.train, program.agent
-    ks = jax.random.split(jax.random.PRNGKey(0), args.agents)
-    batch = over_agents(lambda r, k: rb.sample(r, k, t.batch, t.length), program.mesh)(
-        runner.replay, ks
-    )
+    cfg, program, runner, _, batch, ks = prefilled(C.parse(args.overrides), args.agents)
+    agent = program.agent
     update = jax.jit(
         over_agents(lambda s, b, k: agent.update(s, b, k)[0], program.mesh)
     )
@@ -108,10 +103,9 @@ def main() -> None:
             state = update(state, batch, ks)
         jax.block_until_ready(state)
     wall_ms = 1e3 * (time.time() - t0) / args.updates
-    path = sorted(glob.glob(f"{args.trace_dir}/**/*.trace.json.gz", recursive=True))
-    path = path or sorted(
-        glob.glob(f"{args.trace_dir}/**/perfetto_trace.json.gz", recursive=True)
-    )
+    # <host>.trace.json.gz or perfetto_trace.json.gz, the same Chrome trace format;
+    # run folders are named by time, so the last path is this run's.
+    path = sorted(glob.glob(f"{args.trace_dir}/**/*trace.json.gz", recursive=True))
     with gzip.open(path[-1]) as f:
         summary = summarize(json.load(f), args.updates, args.top)
     print(
