@@ -50,7 +50,8 @@ for step in "$@"; do
     watch:*) IFS=: read -r _ end target <<<"$step"
       while kill -0 "$(cat $bg.pid)" 2>/dev/null && [ $SECONDS -lt "$end" ]; do
         [ -n "$target" ] && python3 bench/hit.py $bg/metrics.jsonl "$target" && break
-        sleep 5; done
+        # Copied as it grows: a call cut short by the device budget still brings it back.
+        cp $bg/metrics.jsonl "$OUT/bg-metrics.jsonl" 2>/dev/null; sleep 5; done
       kill -0 "$(cat $bg.pid)" 2>/dev/null && echo "still running" || echo "run ended"
       tail -3 $bg.log; cp $bg/metrics.jsonl "$OUT/bg-metrics.jsonl"; cp $bg.log "$OUT/" ;;
     stop) kill -- -"$(cat $bg.pid)" 2>/dev/null; sleep 3; echo "stopped the background run" ;;
