@@ -48,23 +48,43 @@ def kernel_class(name: str) -> str:
     return "other"
 
 
-def device_events(trace: dict) -> list[dict]:
-    """Complete ('X') events of the device processes (GPU streams), else of all."""
-    names = {
-        e["pid"]: e.get("args", {}).get("name", "")
+def _names(trace: dict, kind: str) -> dict:
+    """Metadata names: process_name by pid or thread_name by (pid, tid)."""
+    key = (
+        (lambda e: e["pid"]) if kind == "process" else (lambda e: (e["pid"], e["tid"]))
+    )
+    return {
+        key(e): e.get("args", {}).get("name", "")
         for e in trace["traceEvents"]
-        if e.get("ph") == "M" and e.get("name") == "process_name"
+        if e.get("ph") == "M" and e.get("name") == f"{kind}_name"
     }
-    dev = {p for p, n in names.items() if "/device:" in n and "CPU" not in n}
+
+
+def device_events(trace: dict) -> tuple[list[dict], dict]:
+    """Kernel events of the GPU streams (else all events) and us per device thread."""
+    procs, threads = _names(trace, "process"), _names(trace, "thread")
+    dev = {p for p, n in procs.items() if "/device:" in n and "CPU" not in n}
     evs = [e for e in trace["traceEvents"] if e.get("ph") == "X" and "dur" in e]
-    return [e for e in evs if e["pid"] in dev] if dev else evs
+    if not dev:
+        return evs, {}
+    evs = [e for e in evs if e["pid"] in dev]
+    per_thread: collections.Counter = collections.Counter()
+    for e in evs:
+        per_thread[threads.get((e["pid"], e["tid"]), str(e["tid"]))] += e["dur"]
+    # A GPU's rows overlap: "XLA Modules" spans whole programs, "XLA Ops" the HLO ops,
+    # and the "Stream #..." rows the kernels that ran; only the kernels are summed.
+    streams = [
+        e for e in evs if threads.get((e["pid"], e["tid"]), "").startswith("Stream")
+    ]
+    return (streams or evs), dict(per_thread)
 
 
 def summarize(trace: dict, updates: int, top: int) -> dict:
     """Per-update microseconds by kernel name and by class, biggest first."""
+    events, per_thread = device_events(trace)
     by_name: collections.Counter = collections.Counter()
     count: collections.Counter = collections.Counter()
-    for e in device_events(trace):
+    for e in events:
         by_name[e["name"]] += e["dur"] / updates
         count[e["name"]] += 1
     by_class: collections.Counter = collections.Counter()
@@ -73,7 +93,9 @@ def summarize(trace: dict, updates: int, top: int) -> dict:
     total = sum(by_name.values())
     return {
         "device_us_per_update": total,
+        "kernels_per_update": sum(count.values()) / updates,
         "by_class_us": dict(by_class.most_common()),
+        "by_thread_us": {k: v / updates for k, v in per_thread.items()},
         "top_kernels": [
             {"name": n[:160], "us": us, "calls": count[n] / updates}
             for n, us in by_name.most_common(top)
@@ -110,8 +132,11 @@ def main() -> None:
         summary = summarize(json.load(f), args.updates, args.top)
     print(
         f"{args.agents} agents: {wall_ms:.1f} ms per update traced (wall), "
-        f"{summary['device_us_per_update'] / 1e3:.1f} ms of device events"
+        f"{summary['device_us_per_update'] / 1e3:.1f} ms of device events, "
+        f"{summary['kernels_per_update']:.0f} kernels"
     )
+    for th, us in summary["by_thread_us"].items():
+        print(f"  row {th[:60]}: {us / 1e3:.2f} ms")
     for cls, us in summary["by_class_us"].items():
         print(f"  {cls:>8} {us / 1e3:8.2f} ms")
     for k in summary["top_kernels"][:20]:
