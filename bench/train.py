@@ -25,7 +25,8 @@ import envs  # noqa: E402
 from bench.common import write_result  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
 from mjx_dreamer import replay as rb  # noqa: E402
-from mjx_dreamer.train_loop import iters_per_chunk, make_program, training_pools  # noqa: E402
+from mjx_dreamer.config import iters_per_chunk  # noqa: E402
+from mjx_dreamer.train_loop import make_program, training_pools  # noqa: E402
 
 # Dense bf16 / tf32 / fp32 peaks of the cards we may get (fraction-of-peak columns).
 # JAX's default matmul precision runs fp32 matmuls on the TF32 tensor cores there.

@@ -96,7 +96,7 @@ class TrainConfig:
     length: int = 64
     train_ratio: float = 512.0  # replayed steps per env step (DreamerV3)
     replay_capacity: int = (
-        0  # rows per agent; 0 = the run budget (never evicts, as 1e6 FIFO)
+        0  # rows per agent; 0 = all the run writes (never evicts, as 1e6 FIFO)
     )
     prefill: int = 1024  # windows in replay before learning starts
     chunk_iters: int = 250  # env iterations per jitted chunk
@@ -127,7 +127,8 @@ class Config:
     @property
     def capacity(self) -> int:
         """Replay rows per agent (over all its envs)."""
-        return self.train.replay_capacity or self.total_steps
+        # The last chunk runs whole, so a run writes up to one chunk past its budget.
+        return self.train.replay_capacity or steps_written(self)
 
     @property
     def ratio(self) -> Fraction:
@@ -357,6 +358,26 @@ def parse(argv: list[str], base: Config | None = None) -> Config:
 
 
 SETTING_NAMES = ("default", "single_0", "single_1", "dual", "specific", "experts")
+
+
+def iters_per_chunk(cfg: Config) -> int:
+    """Env iterations one train chunk runs (a whole number of static blocks)."""
+    q, _ = cfg.block
+    return max(1, cfg.train.chunk_iters // q) * q
+
+
+def num_chunks(cfg: Config) -> int:
+    """Train chunks needed to reach cfg.total_steps env steps per agent."""
+    n = cfg.env.num_envs
+    remaining = max(0, cfg.total_steps - cfg.prefill_iters * n)
+    return -(-remaining // (iters_per_chunk(cfg) * n))
+
+
+def steps_written(cfg: Config) -> int:
+    """Env steps (replay rows) per agent a whole run writes: prefill + whole chunks."""
+    return (
+        cfg.prefill_iters + num_chunks(cfg) * iters_per_chunk(cfg)
+    ) * cfg.env.num_envs
 
 
 def validate(cfg: Config) -> Config:

@@ -203,17 +203,3 @@ def make_program(cfg: Config, env: Env) -> Program:
         prefill=over_agents(prefill_body, mesh, donate=True),
         train_chunk=over_agents(train_body, mesh, donate=True),
     )
-
-
-def iters_per_chunk(cfg: Config) -> int:
-    """Env iterations one train chunk runs (a whole number of static blocks)."""
-    q, _ = cfg.block
-    return max(1, cfg.train.chunk_iters // q) * q
-
-
-def num_chunks(cfg: Config) -> int:
-    """Train chunks needed to reach cfg.total_steps env steps per agent."""
-    n = cfg.env.num_envs
-    remaining = max(0, cfg.total_steps - cfg.prefill_iters * n)
-    per_chunk = iters_per_chunk(cfg) * n
-    return -(-remaining // per_chunk)

@@ -14,12 +14,8 @@ import numpy as np
 import envs
 from mjx_dreamer import config as C
 from mjx_dreamer import io, sharding
-from mjx_dreamer.train_loop import (
-    iters_per_chunk,
-    make_program,
-    num_chunks,
-    training_pools,
-)
+from mjx_dreamer.config import iters_per_chunk, num_chunks
+from mjx_dreamer.train_loop import make_program, training_pools
 
 EP_KEYS = ("episodes", "return_sum", "length_sum")
 

@@ -19,6 +19,18 @@ def test_defaults_are_the_paper_config():
     assert C.parse(["env=walker"]).total_steps == 500_000
 
 
+@pytest.mark.parametrize(
+    "argv", [["env=cartpole"], ["env=walker"], ["model=debug", "steps=1234"]]
+)
+def test_default_replay_never_evicts_and_budget_overshoot_is_under_a_chunk(argv):
+    cfg = C.parse(argv)
+    n = cfg.env.num_envs
+    chunk = C.iters_per_chunk(cfg) * n
+    written = cfg.prefill_iters * n + C.num_chunks(cfg) * chunk  # rows the run adds
+    assert -(-cfg.capacity // n) * n >= written  # the per-env rings hold every row
+    assert 0 <= written - cfg.total_steps < chunk
+
+
 def test_preset_applies_before_leaf_regardless_of_order():
     a = C.parse(["model.deter=32", "model=debug"])
     b = C.parse(["model=debug", "model.deter=32"])
