@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One device call: install the carried wheels, then run the named steps, writing to $OUT.
-# usage: bash bench/gpu_session.sh <commit> step [step ...]
+# usage: bash bench/gpu_session.sh <commit> step [step ...]   (wheels: bash bench/wheels.sh; carry .whl)
 #   steps: envs train trainbf16 profile trainw eval cartpole:<secs>
 #          ab:<suffix>:<override+override...>  (1 and 40 agents, 2 timed chunks, no FLOP count)
 #          old:<suffix>:<override+...>  (the same, from the older tree carried in .old/)
