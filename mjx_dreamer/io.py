@@ -1,23 +1,31 @@
-"""Run-directory I/O: atomic checkpoints (flax msgpack), config.json, metrics.jsonl."""
+"""Run-directory I/O: atomic, checksummed checkpoints (flax msgpack), config.json, metrics.jsonl.
+
+jax, flax and the replay module are imported inside the functions that need them, so the
+entry scripts can check their inputs with this module before jax starts (seconds).
+"""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
-import tempfile
-from typing import Any
-
-import jax
-from flax import serialization
-
-from mjx_dreamer import replay as rb
-from mjx_dreamer import sharding
+import re
+import secrets
+import sys
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 CHECKPOINT = "checkpoint.msgpack"
+# write_checked's header: MAGIC, the payload's sha256 in hex, a newline; then the payload.
+MAGIC = b"mjx-dreamer-sha256:"
+HEADER = len(MAGIC) + 64 + 1
+_TMP = ".tmp-"
 
 
 def enable_compile_cache() -> None:
     """Persist XLA compilations: walker jits take 5-20 s on a CPU, reruns start fast."""
+    import jax
+
     cache = os.environ.get(
         "MJX_DREAMER_CACHE", os.path.expanduser("~/.cache/mjx_dreamer_jax")
     )
@@ -29,13 +37,38 @@ class CheckpointError(RuntimeError):
     """A missing, corrupt or incompatible checkpoint (one-line message)."""
 
 
-def atomic_write(path: str, data: bytes) -> None:
-    """Write bytes so that `path` is either the old file or the complete new one."""
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix="." + os.path.basename(path) + ".")
+def temporaries(path: str) -> list[str]:
+    """Leftover temporaries of `path` from writers that were killed mid-write."""
+    folder, base = os.path.split(os.path.abspath(path))
+    # ".<base>.tmp-<hex>" (atomic_write) and ".<base>.<8 chars>" (older mkstemp names).
+    pat = re.compile(re.escape("." + base) + r"(\.tmp-[0-9a-f]+|\.[a-z0-9_]{8})$")
+    try:
+        names = os.listdir(folder)
+    except FileNotFoundError:
+        return []
+    return [os.path.join(folder, n) for n in sorted(names) if pat.fullmatch(n)]
+
+
+def atomic_write(path: str, data: bytes | Sequence[bytes]) -> None:
+    """Write bytes (or chunks) so that `path` is either the old file or the complete new one.
+
+    Stale temporaries of `path` (a writer killed mid-write) are removed first. The file
+    gets the mode open() would give it (0666 minus the umask), so others on a shared
+    filesystem can read it.
+    """
+    folder, base = os.path.split(os.path.abspath(path))
+    for stale in temporaries(path):
+        try:
+            os.unlink(stale)
+        except FileNotFoundError:
+            pass
+    tmp = os.path.join(folder, f".{base}{_TMP}{secrets.token_hex(4)}")
+    chunks = [data] if isinstance(data, (bytes, bytearray, memoryview)) else data
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(fd, "wb") as f:
-            f.write(data)
+            for chunk in chunks:
+                f.write(chunk)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -45,47 +78,106 @@ def atomic_write(path: str, data: bytes) -> None:
         raise
 
 
+def write_checked(path: str, data: bytes) -> None:
+    """atomic_write `data` behind a one-line sha256 header (read it with read_checked)."""
+    digest = hashlib.sha256(data).hexdigest().encode()
+    atomic_write(path, [MAGIC, digest, b"\n", data])
+
+
+def read_checked(path: str, what: str = "checkpoint") -> memoryview:
+    """The payload of a write_checked file, verified against its sha256.
+
+    Raises CheckpointError naming `what` when the file is missing or its bytes do not
+    match the stored sha256. A file without the header (written before checksums
+    existed) is returned whole, unverified, after a one-line warning on stderr.
+    """
+    if not os.path.isfile(path):
+        raise CheckpointError(f"no {what} at {path}")
+    with open(path, "rb") as f:
+        blob = memoryview(f.read())
+    if bytes(blob[: len(MAGIC)]) != MAGIC:
+        print(
+            f"warning: {what} {path} has no checksum (written by an older version); "
+            "loading it unverified",
+            file=sys.stderr,
+        )
+        return blob
+    stored = bytes(blob[len(MAGIC) : HEADER - 1]).decode("ascii", "replace")
+    payload = blob[HEADER:]
+    actual = hashlib.sha256(payload).hexdigest()
+    if bytes(blob[HEADER - 1 : HEADER]) != b"\n" or stored != actual:
+        raise CheckpointError(
+            f"corrupt {what} {path}: its sha256 does not match the one stored with it "
+            f"({actual[:12]}... vs {stored[:12]}...); the file was damaged after it was "
+            "written"
+        )
+    return payload
+
+
+class Stored(NamedTuple):
+    """A checkpoint read from disk and verified, not yet fitted to a template."""
+
+    path: str
+    meta: dict
+    leaves: dict  # {"0": np.ndarray, ...} in the tree's flatten order
+
+
+def read_checkpoint(run_dir: str) -> Stored:
+    """Read and verify a run's checkpoint (call it before building anything)."""
+    from flax import serialization
+
+    path = os.path.join(run_dir, CHECKPOINT)
+    payload = read_checked(path)
+    try:
+        tree = serialization.msgpack_restore(payload)
+        meta, leaves = json.loads(tree["meta"]), tree["leaves"]
+    except Exception as e:  # msgpack raises many types on truncated data
+        raise CheckpointError(
+            f"corrupt checkpoint {path}: {type(e).__name__}"
+        ) from None
+    return Stored(path, meta, leaves)
+
+
 def save_checkpoint(run_dir: str, tree: Any, meta: dict) -> str:
-    """Save a pytree (e.g. the batched Runner) and its metadata atomically.
+    """Save a pytree (e.g. the batched Runner) and its metadata atomically, checksummed.
 
     Every process must call it (the agent shards are gathered); process 0 writes.
     """
+    import jax
+    from flax import serialization
+
+    from mjx_dreamer import sharding
+
     leaves = jax.tree.leaves(sharding.to_host(tree))
     path = os.path.join(run_dir, CHECKPOINT)
     if sharding.is_main():
         stored = {str(i): x for i, x in enumerate(leaves)}
         payload = {"meta": json.dumps(meta), "leaves": stored}
-        atomic_write(path, serialization.msgpack_serialize(payload))
+        write_checked(path, serialization.msgpack_serialize(payload))
     return path
 
 
-def load_checkpoint(run_dir: str, template: Any) -> tuple[Any, dict]:
+def load_checkpoint(
+    run_dir: str, template: Any, stored: Stored | None = None
+) -> tuple[Any, dict]:
     """Restore a pytree shaped like `template` (arrays or ShapeDtypeStructs) and its meta.
 
-    `template` may be a function of the stored meta that returns the template.
+    `template` may be a function of the stored meta that returns the template;
+    `stored` is a read_checkpoint result (default: read it now).
     """
-    path = os.path.join(run_dir, CHECKPOINT)
-    if not os.path.isfile(path):
-        raise CheckpointError(f"no checkpoint at {path}")
-    try:
-        with open(path, "rb") as f:
-            payload = serialization.msgpack_restore(f.read())
-        meta = json.loads(payload["meta"])
-        stored = payload["leaves"]
-    except Exception as e:  # msgpack raises many types on truncated data
-        raise CheckpointError(
-            f"corrupt checkpoint {path}: {type(e).__name__}"
-        ) from None
+    import jax
+
+    path, meta, leaves_in = stored or read_checkpoint(run_dir)
     if callable(template):
         template = template(meta)
     specs, treedef = jax.tree.flatten(template)
-    if len(stored) != len(specs):
+    if len(leaves_in) != len(specs):
         raise CheckpointError(
-            f"checkpoint {path} has {len(stored)} arrays, the config expects {len(specs)}"
+            f"checkpoint {path} has {len(leaves_in)} arrays, the config expects {len(specs)}"
         )
     leaves = []
     for i, spec in enumerate(specs):
-        x = stored.get(str(i))
+        x = leaves_in.get(str(i))
         if x is None or x.shape != spec.shape or x.dtype != spec.dtype:
             got = None if x is None else (x.shape, x.dtype)
             raise CheckpointError(
@@ -98,18 +190,27 @@ def load_checkpoint(run_dir: str, template: Any) -> tuple[Any, dict]:
 
 def save_runner(run_dir: str, runner, meta: dict) -> None:
     """Checkpoint the runner with only the written rows of each replay ring."""
+    import jax
+
+    from mjx_dreamer import replay as rb
+    from mjx_dreamer import sharding
+
     host = sharding.to_host(runner)
     replay = rb.trim(host.replay)
     rows = jax.tree.leaves(replay.data)[0].shape[1]
     save_checkpoint(run_dir, host._replace(replay=replay), meta | {"rows": rows})
 
 
-def load_runner(run_dir: str, template):
+def load_runner(run_dir: str, template, stored: Stored | None = None):
     """Restore a `save_runner` checkpoint into `template`'s shapes (its ring may be larger)."""
+    import jax
+
+    from mjx_dreamer import replay as rb
+
     ring = template.replay.data
     capacity = jax.tree.leaves(ring)[0].shape[1]
 
-    def stored(meta: dict):  # older checkpoints hold the whole ring
+    def fitted(meta: dict):  # older checkpoints hold the whole ring
         rows = meta.get("rows", capacity)
         if rows > capacity:
             raise CheckpointError(
@@ -121,7 +222,7 @@ def load_runner(run_dir: str, template):
             replay=template.replay.replace(data=jax.tree.map(cut, ring))
         )
 
-    runner, meta = load_checkpoint(run_dir, stored)
+    runner, meta = load_checkpoint(run_dir, fitted, stored)
     return runner._replace(replay=rb.untrim(runner.replay, capacity)), meta
 
 

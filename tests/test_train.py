@@ -33,11 +33,8 @@ def _train(tmp_path, name, extra, **kw):
 
 
 def _leaves(run_dir):
-    with open(os.path.join(run_dir, io.CHECKPOINT), "rb") as f:
-        from flax import serialization
-
-        payload = serialization.msgpack_restore(f.read())
-    return payload["leaves"], json.loads(payload["meta"])
+    stored = io.read_checkpoint(run_dir)
+    return stored.leaves, stored.meta
 
 
 @pytest.fixture(scope="module")
