@@ -14,6 +14,8 @@ from typing import Literal
 
 ENV_BUDGET = {"cartpole": 50_000, "walker": 500_000}
 SEED_LABELS = (0, 42, 1337, 13, 71, 1994, 1997, 908, 2102, 3)
+# Seeds of the experts and of the random baseline, whatever seeds a run has.
+RANDOM_SEEDS = SEED_LABELS[:5]
 
 
 class ConfigError(ValueError):
@@ -232,7 +234,7 @@ def _hints(cls) -> dict[str, object]:
     return typing.get_type_hints(cls)
 
 
-def _coerce(key: str, raw: str, tp):
+def coerce(key: str, raw: str, tp):
     """Convert a CLI string to the annotated type (ints with _, bools, tuples, Literals)."""
     origin = typing.get_origin(tp)
     if origin is Literal:
@@ -245,7 +247,7 @@ def _coerce(key: str, raw: str, tp):
     if origin is tuple:
         (elem, *_rest) = typing.get_args(tp)
         parts = [p for p in raw.split(",") if p.strip()]
-        return tuple(_coerce(key, p.strip(), elem) for p in parts)
+        return tuple(coerce(key, p.strip(), elem) for p in parts)
     if tp is bool:
         if raw.lower() in ("1", "true", "yes", "on"):
             return True
@@ -264,31 +266,6 @@ def _coerce(key: str, raw: str, tp):
     if origin in (types.UnionType, typing.Union):
         return raw
     raise ConfigError(f"cannot parse {key}={raw!r}")
-
-
-def parse_script_args(
-    argv: list[str], keys: dict[str, type], script: str, prefix: str = ""
-) -> tuple[list[str], dict]:
-    """Split `<dir> ... key=value ...` into (dirs, typed options) for eval/dream scripts."""
-    dirs, opts = [], {}
-    for arg in argv:
-        if "=" not in arg:
-            dirs.append(arg)
-            continue
-        key, raw = arg.split("=", 1)
-        key = key.removeprefix(prefix)
-        if key not in keys:
-            hint = difflib.get_close_matches(key, keys, n=1)
-            extra = f"; did you mean {hint[0]!r}?" if hint else ""
-            raise ConfigError(
-                f"unknown key {key!r}{extra} (see python {script} --help)"
-            )
-        opts[key] = _coerce(key, raw, keys[key])
-    if not dirs:
-        raise ConfigError(
-            f"give at least one run directory (see python {script} --help)"
-        )
-    return dirs, opts
 
 
 def all_keys(cls=Config, prefix: str = "") -> list[str]:
@@ -320,7 +297,7 @@ def _set_leaf(cfg, path: list[str], raw: str, full: str):
             raise ConfigError(
                 f"{full} selects a preset: {full}=<{'|'.join(PRESETS[full])}>"
             )
-        return dataclasses.replace(cfg, **{path[0]: _coerce(full, raw, tp)})
+        return dataclasses.replace(cfg, **{path[0]: coerce(full, raw, tp)})
     if not _is_dc(tp):
         raise _unknown(full)
     sub = _set_leaf(getattr(cfg, path[0]), path[1:], raw, full)
@@ -380,8 +357,92 @@ def steps_written(cfg: Config) -> int:
     ) * cfg.env.num_envs
 
 
+# Physical lower bound of each context dim and whether it is strict (> rather than >=),
+# as envs/<env>.py's CONTEXTS has them (a test checks they agree): env.context is
+# checked here, before jax is imported.
+CONTEXT_BOUNDS = {
+    "cartpole": (("gravity", 0.0, True), ("length", 0.0, True)),
+    "walker": (("gravity", 0.0, True), ("actuator_strength", 0.0, False)),
+}
+
+_POS, _NONNEG = (lambda v: v > 0, "> 0"), (lambda v: v >= 0, ">= 0")
+_UNIT = (lambda v: 0 <= v <= 1, "in [0, 1]")
+_UNIT_OPEN = (lambda v: 0 <= v < 1, "in [0, 1)")
+# Allowed range of every numeric key; units and meanings are in cli.HELP.
+RANGES = {
+    "devices": _NONNEG,
+    "env.num_envs": _POS,
+    "env.num_contexts": _POS,
+    **{f"model.{k}": _POS for k in ("deter", "hidden", "stoch", "classes")},
+    **{f"model.{k}": _POS for k in ("enc_units", "dec_units", "head_units")},
+    **{f"model.{k}": _NONNEG for k in ("enc_layers", "dec_layers", "head_layers")},
+    "model.cnn_depth": _POS,
+    "model.bins": (lambda v: v >= 2, ">= 2"),
+    "model.unimix": _UNIT_OPEN,
+    "model.free_bits": _NONNEG,
+    "model.dyn_scale": _NONNEG,
+    "model.rep_scale": _NONNEG,
+    "model.horizon": _POS,
+    "model.discount_horizon": (lambda v: v >= 1, ">= 1"),
+    "model.lam": _UNIT,
+    "model.actor_entropy": _NONNEG,
+    "model.actor_min_std": _POS,
+    "model.actor_max_std": _POS,
+    "model.slow_critic_fraction": (lambda v: 0 < v <= 1, "in (0, 1]"),
+    "model.slow_critic_reg": _NONNEG,
+    "model.retnorm_decay": _UNIT_OPEN,
+    "model.retnorm_limit": _POS,
+    "model.retnorm_lo": (lambda v: 0 <= v <= 100, "a percentile in [0, 100]"),
+    "model.retnorm_hi": (lambda v: 0 <= v <= 100, "a percentile in [0, 100]"),
+    **{
+        f"model.{n}_{k}": _POS
+        for n in ("model", "actor", "critic")
+        for k in ("lr", "eps", "clip")
+    },
+    "model.scan_unroll": _POS,
+    "model.counterfactual_fraction": _UNIT,
+    "train.steps": (_NONNEG[0], ">= 0 (0 = the paper's budget)"),
+    **{f"train.{k}": _POS for k in ("batch", "length", "prefill", "chunk_iters")},
+    "train.train_ratio": _POS,
+    "train.replay_capacity": (_NONNEG[0], ">= 0 (0 = every row the run writes)"),
+    "train.checkpoint_every": _POS,
+}
+
+
+def _get(cfg: Config, key: str):
+    for part in key.split("."):
+        cfg = getattr(cfg, part)
+    return cfg
+
+
+def _check_context(cfg: Config) -> None:
+    """env.context: only with setting=specific, one physical value per context dim."""
+    ctx, bounds = cfg.env.context, CONTEXT_BOUNDS[cfg.env.name]
+    if "specific" in cfg.setting and not ctx:
+        raise ConfigError("setting=specific needs env.context=<dim0>,<dim1>")
+    if not ctx:
+        return
+    if "specific" not in cfg.setting:
+        raise ConfigError(
+            f"env.context={','.join(map(str, ctx))} is only used by setting=specific, "
+            f"not setting={','.join(cfg.setting)}"
+        )
+    names = ",".join(b[0] for b in bounds)
+    if len(ctx) != len(bounds):
+        raise ConfigError(
+            f"env.context needs {len(bounds)} values ({names}) for {cfg.env.name}, "
+            f"got {len(ctx)}"
+        )
+    for v, (name, lo, strict) in zip(ctx, bounds, strict=True):
+        if not math.isfinite(v) or (v <= lo if strict else v < lo):
+            op = ">" if strict else ">="
+            raise ConfigError(
+                f"env.context: non-physical context: {name}={v} (must be {op} {lo})"
+            )
+
+
 def validate(cfg: Config) -> Config:
-    """Cross-field checks; mode=default means the default context only."""
+    """Range of every key and cross-field checks; mode=default means the default context only."""
     for s in cfg.setting:
         if s not in SETTING_NAMES:
             hint = difflib.get_close_matches(s, SETTING_NAMES, n=1)
@@ -396,33 +457,39 @@ def validate(cfg: Config) -> Config:
                 "use setting=default (or leave it out)"
             )
         cfg = dataclasses.replace(cfg, setting=("default",))
-    if "specific" in cfg.setting and not cfg.env.context:
-        raise ConfigError("setting=specific needs env.context=<dim0>,<dim1>")
-    if not cfg.seeds:
-        raise ConfigError("seeds must name at least one seed")
-    t = cfg.train
-    for name in ("batch", "length", "prefill", "chunk_iters"):
-        if getattr(t, name) <= 0:
-            raise ConfigError(f"train.{name} must be positive, got {getattr(t, name)}")
-    if cfg.env.num_envs <= 0:
-        raise ConfigError(f"env.num_envs must be positive, got {cfg.env.num_envs}")
-    if t.train_ratio <= 0:
-        raise ConfigError(f"train.train_ratio must be positive, got {t.train_ratio}")
-    if t.replay_capacity < 0:
+    for name, values in (("seeds", cfg.seeds), ("setting", cfg.setting)):
+        if not values:
+            raise ConfigError(f"{name} must name at least one {name.rstrip('s')}")
+        dup = sorted({v for v in values if values.count(v) > 1}, key=str)
+        if dup:
+            raise ConfigError(
+                f"{name}={','.join(map(str, values))} repeats {dup[0]}: each agent "
+                "must be a distinct (setting, seed)"
+            )
+    for key, (ok, need) in RANGES.items():
+        v = _get(cfg, key)
+        if (isinstance(v, float) and not math.isfinite(v)) or not ok(v):
+            raise ConfigError(f"{key} must be {need}, got {v!r}")
+    m = cfg.model
+    if m.actor_max_std < m.actor_min_std:
         raise ConfigError(
-            f"train.replay_capacity must be >= 0, got {t.replay_capacity}"
+            f"model.actor_max_std={m.actor_max_std} is below model.actor_min_std={m.actor_min_std}"
         )
+    if m.retnorm_lo >= m.retnorm_hi:
+        raise ConfigError(
+            f"model.retnorm_lo={m.retnorm_lo} must be below model.retnorm_hi={m.retnorm_hi}"
+        )
+    if m.counterfactual_fraction > 0.0 and cfg.mode != "crssm":
+        raise ConfigError(
+            f"model.counterfactual_fraction={m.counterfactual_fraction} needs mode=crssm"
+        )
+    if cfg.env.dynamics == "carl" and cfg.env.name != "cartpole":
+        raise ConfigError(
+            f"env.dynamics=carl is CartPole's analytic step; {cfg.env.name} has only mjx"
+        )
+    _check_context(cfg)
     if cfg.prefill_iters * cfg.env.num_envs > cfg.capacity:
         raise ConfigError("train.replay_capacity is smaller than the prefill")
-    if cfg.model.scan_unroll < 1:
-        raise ConfigError(
-            f"model.scan_unroll must be >= 1, got {cfg.model.scan_unroll}"
-        )
-    f = cfg.model.counterfactual_fraction
-    if not 0.0 <= f <= 1.0 or (f > 0.0 and cfg.mode != "crssm"):
-        raise ConfigError(
-            f"model.counterfactual_fraction={f}: needs 0 <= f <= 1, and mode=crssm if > 0"
-        )
     return cfg
 
 
@@ -451,26 +518,3 @@ def from_dict(d: dict) -> Config:
 
 def dumps(cfg: Config) -> str:
     return json.dumps(to_dict(cfg), indent=2, sort_keys=True)
-
-
-def help_text() -> str:
-    """--help listing of every key with its default."""
-    lines = [
-        "usage: python train.py [key=value ...]",
-        "",
-        "presets: " + "; ".join(f"{g}={'|'.join(p)}" for g, p in PRESETS.items()),
-        "  (model=debug|cpu also picks train=debug|cpu unless train= is given)",
-        "aliases: " + ", ".join(f"{a} -> {b}" for a, b in ALIASES.items()),
-        "",
-    ]
-
-    def walk(obj, prefix):
-        for f in dataclasses.fields(obj):
-            v = getattr(obj, f.name)
-            if dataclasses.is_dataclass(v):
-                walk(v, prefix + f.name + ".")
-            else:
-                lines.append(f"  {prefix + f.name:32s} {v!r}")
-
-    walk(Config(), "")
-    return "\n".join(lines)

@@ -1,7 +1,13 @@
 """Config parsing: presets before leaves, suggestions, coercion, round trip."""
 
-import pytest
+import os
+import subprocess
+import sys
 
+import pytest
+from conftest import ROOT
+
+from mjx_dreamer import cli
 from mjx_dreamer import config as C
 
 
@@ -64,7 +70,7 @@ def test_coercion_and_aliases():
         (["setting=dul"], "did you mean 'dual'"),
         (["env=walkr"], "not a preset"),
         (["train.batch=abc"], "not a valid int"),
-        (["train.batch=0"], "must be positive"),
+        (["train.batch=0"], "train.batch must be > 0"),
         (["mode"], "key=value"),
         (["setting=specific"], "env.context"),
         (["mode=default", "setting=single_0"], "default context only"),
@@ -93,7 +99,128 @@ def test_round_trip_and_ratio_blocks():
     assert odd.block == (2, 1)  # 1 update every 2 iterations
 
 
-def test_help_lists_every_key():
-    text = C.help_text()
-    for key in ("env.obs", "model.deter", "train.train_ratio", "mode", "seeds"):
-        assert key in text
+def test_help_lists_every_key_with_units_and_exit_codes():
+    text = cli.help_text()
+    for key in C.all_keys():
+        if key not in C.PRESETS:
+            assert f"  {key} " in text, key
+    line = next(ln for ln in text.splitlines() if "train.checkpoint_every" in ln)
+    assert "chunks" in line and "(not env steps)" in line
+    assert "env steps per agent" in text and "2 bad input" in text
+    assert "Very slow compile?" in text
+
+
+@pytest.mark.parametrize(
+    "argv, key",
+    [
+        (["steps=-5"], "train.steps"),
+        (["train.checkpoint_every=0"], "train.checkpoint_every"),
+        (["train.checkpoint_every=-1"], "train.checkpoint_every"),
+        (["env.num_contexts=0"], "env.num_contexts"),
+        (["devices=-1"], "devices"),
+        (["model.horizon=0"], "model.horizon"),
+        (["model.deter=0"], "model.deter"),
+        (["model.hidden=0"], "model.hidden"),
+        (["model.stoch=-2"], "model.stoch"),
+        (["model.classes=0"], "model.classes"),
+        (["model.enc_units=0"], "model.enc_units"),
+        (["model.head_units=0"], "model.head_units"),
+        (["model.bins=1"], "model.bins"),
+        (["model.model_lr=0"], "model.model_lr"),
+        (["model.actor_lr=-1e-4"], "model.actor_lr"),
+        (["model.critic_lr=nan"], "model.critic_lr"),
+        (["model.lam=1.5"], "model.lam"),
+        (["model.actor_min_std=0.5", "model.actor_max_std=0.2"], "model.actor_max_std"),
+        (["seeds=0,0"], "seeds"),
+        (["setting=dual,dual"], "setting"),
+        (["setting=dual", "env.context=9.8,0.5"], "env.context"),
+        (["setting=experts", "env.context=9.8,0.5"], "env.context"),
+        (["setting=specific", "env.context=9.8"], "env.context"),
+        (["setting=specific", "env.context=-9.8,0.5"], "env.context"),
+        (["env=walker", "env.dynamics=carl"], "env.dynamics"),
+    ],
+)
+def test_every_range_is_checked_in_one_line_naming_the_key(argv, key):
+    with pytest.raises(C.ConfigError) as e:
+        C.parse(argv)
+    msg = str(e.value)
+    assert key in msg and "\n" not in msg, msg
+
+
+def test_zero_steps_is_the_paper_budget_and_ranges_name_real_keys():
+    assert C.parse(["steps=0"]).total_steps == 50_000
+    assert C.parse(["setting=specific", "env.context=9.8,0.5"]).env.context == (
+        9.8,
+        0.5,
+    )
+    assert set(C.RANGES) <= set(C.all_keys())
+
+
+@pytest.mark.parametrize("env", ["cartpole", "walker"])
+def test_context_bounds_match_the_envs(env):
+    import envs
+
+    space = envs.context_space(env)
+    bounds = C.CONTEXT_BOUNDS[env]
+    assert tuple(b[0] for b in bounds) == space.names
+    assert tuple(b[1] for b in bounds) == space.lower
+    assert tuple(b[2] for b in bounds) == space.strict
+
+
+def _no_jax(script, *args):
+    """Run an entry script's main() in a fresh interpreter; fail if it imported jax."""
+    code = (
+        "import sys; sys.path.insert(0, '.'); import importlib; "
+        f"m = importlib.import_module({script!r}); rc = m.main({list(args)!r}); "
+        "assert 'jax' not in sys.modules, 'jax was imported'; sys.exit(rc)"
+    )
+    return subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
+@pytest.mark.parametrize(
+    "script, args, needle",
+    [
+        ("train", ["steps=-5"], "train.steps"),
+        ("train", ["modle=crssm"], "did you mean 'mode'"),
+        ("train", ["resume=/nonexistent/run"], "cannot resume"),
+        ("eval", [], "usage"),
+        ("eval", ["/nonexistent/run"], "is not a directory"),
+        ("eval", [".", "episodes=0"], "episodes"),
+        ("eval", ["report", "/nonexistent/eval.jsonl"], "no such file"),
+        ("eval", ["report", ".", "reps=abc"], "reps='abc'"),
+        ("dream", ["/nonexistent/run"], "is not a directory"),
+        ("dream", [".", "columns=0"], "columns"),
+    ],
+)
+def test_bad_input_exits_2_in_one_line_before_jax(script, args, needle):
+    r = _no_jax(script, *args)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    if needle == "usage":  # eval.py with no arguments: its two usage lines
+        assert lines[0].startswith("usage:") and len(lines) == 2, r.stderr
+    else:
+        assert len(lines) == 1 and needle in lines[0], r.stderr
+
+
+def test_help_exits_0_before_jax():
+    for script in ("train", "eval", "dream"):
+        r = _no_jax(script, "--help")
+        assert r.returncode == 0 and "exit status" in r.stdout, (script, r.stderr)
+    r = _no_jax("eval", "--help")
+    for key in ("seed=0", "episodes=50", "reps=2000", "tie=first", "out=report"):
+        assert key in r.stdout, key
+
+
+def test_xla_log_is_quiet_unless_the_user_set_it(monkeypatch):
+    monkeypatch.delenv("TF_CPP_MIN_LOG_LEVEL", raising=False)
+    cli.quiet_xla_log()
+    assert os.environ["TF_CPP_MIN_LOG_LEVEL"] == "3"
+    monkeypatch.setenv("TF_CPP_MIN_LOG_LEVEL", "0")
+    cli.quiet_xla_log()
+    assert os.environ["TF_CPP_MIN_LOG_LEVEL"] == "0"

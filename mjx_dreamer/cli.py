@@ -1,0 +1,211 @@
+"""What train.py, eval.py and dream.py share: exit codes, --help, argument checks.
+
+Imports no jax: every input is parsed and checked before jax starts (which takes
+seconds), so a typo is reported at once and nothing is written for refused input.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import json
+import os
+import sys
+import time
+
+from mjx_dreamer import config as C
+from mjx_dreamer import io
+
+OK, FAILED, BAD_INPUT = 0, 1, 2
+EXIT_TEXT = (
+    "exit status: 0 done (and for --help); 2 bad input, refused before anything "
+    "runs or is written (an unknown key, a value out of range, a missing or damaged "
+    "run directory or checkpoint); 1 the run started and failed (e.g. a non-finite "
+    "loss)."
+)
+LOG_TEXT = (
+    "XLA's C++ log is hidden (TF_CPP_MIN_LOG_LEVEL=3 unless set); its 'Very slow "
+    "compile? ... file a bug' line on a long first compile is not an error."
+)
+
+
+def quiet_xla_log() -> None:
+    """Before jax starts: hide XLA's C++ log unless the user set its level.
+
+    A first compile of a large program on a CPU makes XLA log "Very slow compile? If
+    you want to file a bug ..." as an error; it is not one, and inside the progress bar
+    it reads as a failure. Errors that matter still reach Python as exceptions.
+    """
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
+
+
+def error(message: str) -> None:
+    """One line on stderr."""
+    print(f"error: {message}", file=sys.stderr)
+
+
+def read_run_config(run_dir: str, checkpoint: bool = True) -> C.Config:
+    """The Config of a run directory; CheckpointError if it is not one (or lacks a checkpoint)."""
+    if not os.path.isdir(run_dir):
+        raise io.CheckpointError(f"{run_dir} is not a directory")
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.isfile(path):
+        raise io.CheckpointError(f"{run_dir} is not a run directory (no config.json)")
+    try:
+        with open(path) as f:
+            cfg = C.from_dict(json.load(f))
+    except (json.JSONDecodeError, TypeError, AttributeError) as e:
+        raise io.CheckpointError(f"corrupt config.json in {run_dir}: {e}") from None
+    if checkpoint and not os.path.isfile(os.path.join(run_dir, io.CHECKPOINT)):
+        raise io.CheckpointError(
+            f"no checkpoint at {os.path.join(run_dir, io.CHECKPOINT)}"
+        )
+    return cfg
+
+
+def default_run_dir(cfg: C.Config) -> str:
+    """runs/<env>-<obs>-<mode>-<settings>-s<seeds>-<time>."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    settings = "+".join(cfg.setting)
+    seeds = "+".join(str(s) for s in cfg.seeds)
+    return os.path.join(
+        "runs", f"{cfg.env.name}-{cfg.env.obs}-{cfg.mode}-{settings}-s{seeds}-{stamp}"
+    )
+
+
+RESUME_KEYS = ("train.steps", "steps", "progress", "train.checkpoint_every", "evaluate")
+
+
+def resolve(argv: list[str]) -> C.Config:
+    """train.py's argv -> Config; resume=<dir> starts from that run's config.json."""
+    resume = next((a.split("=", 1)[1] for a in argv if a.startswith("resume=")), "")
+    if not resume:
+        cfg = C.parse(argv)
+        run_dir = cfg.run_dir or default_run_dir(cfg)
+        if os.path.exists(os.path.join(run_dir, io.CHECKPOINT)):
+            # A fresh run would append to its metrics and replace its checkpoint.
+            raise C.ConfigError(
+                f"run_dir={run_dir} already holds a run: pass resume={run_dir} to "
+                "continue it, or choose another run_dir"
+            )
+        return dataclasses.replace(cfg, run_dir=run_dir)
+    try:
+        base = read_run_config(resume)
+    except io.CheckpointError as e:
+        raise C.ConfigError(f"cannot resume: {e}") from None
+    rest = [a for a in argv if not a.startswith("resume=")]
+    for a in rest:
+        if a.split("=", 1)[0] not in RESUME_KEYS:
+            raise C.ConfigError(
+                f"with resume= only {', '.join(RESUME_KEYS)} may change, not {a!r}"
+            )
+    cfg = C.parse(rest, base=base)
+    return dataclasses.replace(cfg, run_dir=resume, resume=resume)
+
+
+def parse_script_args(
+    argv: list[str], keys: dict[str, type], script: str, prefix: str = ""
+) -> tuple[list[str], dict]:
+    """Split `<dir> ... key=value ...` into (dirs, typed options) for eval/dream scripts."""
+    dirs, opts = [], {}
+    for arg in argv:
+        if "=" not in arg:
+            dirs.append(arg)
+            continue
+        key, raw = arg.split("=", 1)
+        key = key.removeprefix(prefix)
+        if key not in keys:
+            hint = difflib.get_close_matches(key, keys, n=1)
+            extra = f"; did you mean {hint[0]!r}?" if hint else ""
+            raise C.ConfigError(
+                f"unknown key {key!r}{extra} (see python {script} --help)"
+            )
+        opts[key] = C.coerce(key, raw, keys[key])
+    if not dirs:
+        raise C.ConfigError(
+            f"give at least one run directory (see python {script} --help)"
+        )
+    return dirs, opts
+
+
+_LR = "Adam learning rate"
+# What each key means, with its unit; --help prints it next to the default.
+HELP = {
+    "env.name": "cartpole | walker",
+    "env.obs": "features | pixels (64x64x3 images)",
+    "env.num_envs": "parallel envs per agent",
+    "env.time_limit_terminal": "the time limit ends an episode as terminal",
+    "env.dynamics": "cartpole: mjx | carl (CARL's analytic step)",
+    "env.num_contexts": "training contexts sampled per agent",
+    "env.context": "the one context of setting=specific, e.g. 9.8,0.5",
+    "model.deter": "GRU state size",
+    "model.hidden": "RSSM hidden layer width",
+    "model.stoch": "latent variables",
+    "model.classes": "classes per latent variable",
+    "model.enc_layers": "vector encoder layers",
+    "model.enc_units": "vector encoder width",
+    "model.dec_layers": "vector decoder layers",
+    "model.dec_units": "vector decoder width",
+    "model.head_layers": "reward / continue / actor / critic layers",
+    "model.head_units": "head width",
+    "model.cnn_depth": "channels of the first CNN layer (pixels)",
+    "model.bins": "twohot bins of the reward and critic",
+    "model.unimix": "uniform mix of the latent and action distributions",
+    "model.free_bits": "KL free nats",
+    "model.horizon": "imagination steps",
+    "model.discount_horizon": "1 / (1 - discount), in env steps",
+    "model.lam": "lambda of the lambda-returns",
+    "model.model_lr": _LR + " of the world model",
+    "model.actor_lr": _LR + " of the actor",
+    "model.critic_lr": _LR + " of the critic",
+    "model.compute_dtype": "float32 | bfloat16 (matmuls)",
+    "model.scan_unroll": "RSSM scan steps per loop iteration (GPU speed)",
+    "model.counterfactual_fraction": "crssm: share of imagination in sampled contexts",
+    "train.steps": "env steps per agent over all its envs, prefill included "
+    "(0 = the paper's budget: cartpole 50k, walker 500k)",
+    "train.batch": "sequences per update",
+    "train.length": "steps per sequence",
+    "train.train_ratio": "replayed steps per env step",
+    "train.replay_capacity": "replay rows per agent (0 = every row the run writes)",
+    "train.prefill": "replay windows collected by a random policy before learning",
+    "train.chunk_iters": "env iterations (each steps all num_envs envs) per jitted "
+    "chunk; a chunk is one progress / metrics.jsonl step",
+    "train.checkpoint_every": "chunks (not env steps) between checkpoints",
+    "train.deterministic_eval": "evaluate=true uses the policy's mode",
+    "mode": "default | hidden | concat | crssm (how the agent sees the context)",
+    "setting": "training contexts; several = one batched program",
+    "seeds": "seed labels, one agent per (setting, seed)",
+    "devices": "devices the agent axis is split over (0 = all visible)",
+    "run_dir": "output directory (default runs/<env>-<obs>-<mode>-...-<time>)",
+    "resume": "run directory to continue (then only steps, progress, "
+    "train.checkpoint_every and evaluate may change)",
+    "progress": "progress bar on stderr",
+    "evaluate": "after training, evaluate on the 84-context grid (eval.py's defaults)",
+}
+
+
+def help_text() -> str:
+    """train.py --help: every key with its default and meaning, the exit codes."""
+    lines = [
+        "usage: python train.py [key=value ...]",
+        "",
+        "presets: " + "; ".join(f"{g}={'|'.join(p)}" for g, p in C.PRESETS.items()),
+        "  (model=debug|cpu also picks train=debug|cpu unless train= is given)",
+        "aliases: " + ", ".join(f"{a} -> {b}" for a, b in C.ALIASES.items()),
+        "",
+    ]
+
+    def walk(obj, prefix):
+        for f in dataclasses.fields(obj):
+            v, key = getattr(obj, f.name), prefix + f.name
+            if dataclasses.is_dataclass(v):
+                walk(v, key + ".")
+                continue
+            text = HELP.get(key, "")
+            rng = C.RANGES.get(key)
+            if rng and rng[1] not in text:
+                text = f"{text} [{rng[1]}]".strip()
+            lines.append(f"  {key:32s} {v!r:12s} {text}".rstrip())
+
+    walk(C.Config(), "")
+    return "\n".join(lines + ["", EXIT_TEXT, LOG_TEXT])
