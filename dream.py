@@ -16,6 +16,7 @@ pole-length table (CartPole pixels; L measured as pole_extent_px / 40).
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 
@@ -34,45 +35,100 @@ KEYS = {
 }
 
 
-def _parse(argv: list[str]) -> tuple[list[str], dict]:
-    from mjx_dreamer.config import parse_script_args
+EXPERTS = 20  # setting=experts trains one agent per unique expert context and seed
 
-    dirs, opts = parse_script_args(argv, KEYS, "dream.py")
+
+def _context_values(spec: str, key: str, bounds, dim: int) -> None:
+    """Check a contexts= / counterfactual= spec against the env's physical bounds."""
+    for item in (s.strip() for s in spec.split(",")):
+        if not item:
+            continue
+        try:
+            vals = [float(v) for v in item.split(":")]
+        except ValueError:
+            raise ValueError(
+                f"{key}: context {item!r} is not a number or g:l"
+            ) from None
+        if len(vals) not in (1, len(bounds)):
+            raise ValueError(f"{key}: context {item!r} needs 1 or {len(bounds)} values")
+        dims = [dim] if len(vals) == 1 else range(len(bounds))
+        for d, v in zip(dims, vals, strict=True):
+            name, lo, strict = bounds[d]
+            if not math.isfinite(v) or (v <= lo if strict else v < lo):
+                op = ">" if strict else ">="
+                raise ValueError(
+                    f"{key}: non-physical context: {name}={v} (must be {op} {lo})"
+                )
+
+
+def _parse(argv: list[str]) -> tuple[list[str], dict]:
+    """(run dirs, options), every one checked before jax is imported."""
+    from mjx_dreamer import cli
+    from mjx_dreamer.config import CONTEXT_BOUNDS
+
+    dirs, opts = cli.parse_script_args(argv, KEYS, "dream.py")
+    post, steps = opts.get("post_steps", 5), opts.get("steps", 100)
+    if post < 1 or steps <= post or opts.get("episodes", 2) < 1:
+        raise ValueError("need post_steps >= 1, steps > post_steps and episodes >= 1")
+    if opts.get("columns", 24) < 1:
+        raise ValueError(f"columns must be >= 1, got {opts['columns']}")
     for d in dirs:
-        if not os.path.isdir(d):
-            raise ValueError(f"{d} is not a directory")
+        cfg = cli.read_run_config(d)
+        bounds = CONTEXT_BOUNDS[cfg.env.name]
+        names = [b[0] for b in bounds]
+        dim = opts.get("dim", "")
+        if dim and dim not in names and dim not in map(str, range(len(names))):
+            raise ValueError(f"dim={dim!r} is not one of {names} (or an index)")
+        d_idx = names.index(dim) if dim in names else int(dim or len(names) - 1)
+        for key in ("contexts", "counterfactual"):
+            if opts.get(key, "") not in ("", "none"):
+                _context_values(opts[key], key, bounds, d_idx)
+        per_seed = sum(EXPERTS if s == "experts" else 1 for s in cfg.setting)
+        agents = per_seed * len(cfg.seeds)
+        if not 0 <= opts.get("agent", 0) < agents:
+            raise ValueError(
+                f"agent={opts['agent']} is out of range (the run has {agents})"
+            )
     return dirs, opts
 
 
 def main(argv: list[str]) -> int:
+    from mjx_dreamer import cli, io
+
     if any(a in ("-h", "--help", "help") for a in argv):
-        print(__doc__)
-        return 0
-    try:
+        print("\n".join([__doc__.strip(), "", cli.EXIT_TEXT, cli.LOG_TEXT]))
+        return cli.OK
+    try:  # every input is checked before jax is imported
         dirs, opts = _parse(argv)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        for d in dirs:  # a damaged checkpoint is refused before anything is built
+            io.verify_checked(os.path.join(d, io.CHECKPOINT))
+    except (ValueError, OSError, io.CheckpointError) as e:
+        cli.error(e)
+        return cli.BAD_INPUT
+    cli.quiet_xla_log()
     from mjx_dreamer.sharding import use_host_devices
 
     use_host_devices()  # before jax starts: one XLA CPU device per core
-    from mjx_dreamer import dreams, io
+    from mjx_dreamer import dreams
 
     io.enable_compile_cache()
 
     summaries = []
-    try:
-        for d in dirs:
-            o = dict(opts)
-            if "out" in o and len(dirs) > 1:
-                o["out"] = os.path.join(o["out"], os.path.basename(os.path.normpath(d)))
+    for d in dirs:
+        o = dict(opts)
+        if "out" in o and len(dirs) > 1:
+            o["out"] = os.path.join(o["out"], os.path.basename(os.path.normpath(d)))
+        try:
             summaries.append(dreams.dream_run(d, **o))
-            print(f"{d}: {len(summaries[-1]['pairs'])} pairs -> {summaries[-1]['out']}")
-    except (ValueError, OSError, io.CheckpointError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+        except (ValueError, io.CheckpointError) as e:  # refused by the run's own checks
+            cli.error(e)
+            return cli.BAD_INPUT
+        except OSError as e:  # e.g. out= cannot be written
+            cli.error(e)
+            return cli.FAILED
+        print(f"{d}: {len(summaries[-1]['pairs'])} pairs -> {summaries[-1]['out']}")
     print(dreams.table(summaries))
-    return 0
+    return cli.OK
 
 
 if __name__ == "__main__":

@@ -6,37 +6,48 @@ import sys
 
 
 def main(argv: list[str]) -> int:
+    # Parse and check every input before jax is imported (seconds), so a typo is
+    # reported at once and nothing is written for refused input.
+    from mjx_dreamer import cli, io
     from mjx_dreamer import config as C
 
     if any(a in ("-h", "--help", "help") for a in argv):
-        print(C.help_text())
-        return 0
+        print(cli.help_text())
+        return cli.OK
     try:
-        from mjx_dreamer import sharding
+        cfg = cli.resolve(argv)
+    except (C.ConfigError, io.CheckpointError, OSError) as e:
+        cli.error(e)
+        return cli.BAD_INPUT
+    cli.quiet_xla_log()
+    from mjx_dreamer import sharding
 
-        sharding.setup()  # before jax starts: a CPU device per core; multi-process job
-        from mjx_dreamer import io, trainer
+    sharding.setup()  # before jax starts: a CPU device per core; multi-process job
+    from mjx_dreamer import trainer
 
-        cfg = trainer.resolve(argv)
-    except (C.ConfigError, ValueError, OSError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
     io.enable_compile_cache()
     try:
         run_dir = trainer.train(cfg)
-    except (trainer.NonFiniteError, io.CheckpointError, C.ConfigError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+    except (io.CheckpointError, C.ConfigError, ValueError) as e:  # before the run
+        cli.error(e)
+        return cli.BAD_INPUT
+    except trainer.NonFiniteError as e:
+        cli.error(e)
+        return cli.FAILED
     print(f"done: {run_dir}")
     if cfg.evaluate:
         from mjx_dreamer import eval_run
 
-        info = eval_run.evaluate_run(run_dir)
+        try:
+            info = eval_run.evaluate_run(run_dir)
+        except (io.CheckpointError, ValueError) as e:
+            cli.error(e)
+            return cli.FAILED
         print(
             f"evaluated {info['agents']} agents x {info['contexts']} contexts "
             f"x {info['episodes']} episodes in {info['seconds']:.1f} s -> {run_dir}/eval.jsonl"
         )
-    return 0
+    return cli.OK
 
 
 if __name__ == "__main__":

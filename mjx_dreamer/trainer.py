@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import os
 import sys
 import time
@@ -12,8 +10,8 @@ import jax
 import numpy as np
 
 import envs
+from mjx_dreamer import cli, io, sharding
 from mjx_dreamer import config as C
-from mjx_dreamer import io, sharding
 from mjx_dreamer.config import iters_per_chunk, num_chunks
 from mjx_dreamer.train_loop import make_program, training_pools
 
@@ -24,36 +22,9 @@ class NonFiniteError(RuntimeError):
     """A NaN/Inf loss stopped the run (the last good checkpoint is kept)."""
 
 
-def default_run_dir(cfg: C.Config) -> str:
-    """runs/<env>-<obs>-<mode>-<settings>-s<seeds>-<time>."""
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    settings = "+".join(cfg.setting)
-    seeds = "+".join(str(s) for s in cfg.seeds)
-    return os.path.join(
-        "runs", f"{cfg.env.name}-{cfg.env.obs}-{cfg.mode}-{settings}-s{seeds}-{stamp}"
-    )
-
-
-def resolve(argv: list[str]) -> C.Config:
-    """Parse argv; with resume=<dir> start from that run's config.json (steps may grow)."""
-    resume = next((a.split("=", 1)[1] for a in argv if a.startswith("resume=")), "")
-    if not resume:
-        cfg = C.parse(argv)
-        if cfg.env.context:  # reject a non-physical context before anything runs
-            envs.context_space(cfg.env.name).validate(cfg.env.context)
-        return dataclasses.replace(cfg, run_dir=cfg.run_dir or default_run_dir(cfg))
-    path = os.path.join(resume, "config.json")
-    if not os.path.isfile(path):
-        raise io.CheckpointError(f"cannot resume: no config.json in {resume}")
-    with open(path) as f:
-        base = C.from_dict(json.load(f))
-    rest = [a for a in argv if not a.startswith("resume=")]
-    allowed = ("train.steps", "steps", "progress", "train.checkpoint_every", "evaluate")
-    for a in rest:
-        if a.split("=", 1)[0] not in allowed:
-            raise C.ConfigError(f"with resume= only {allowed} may change, not {a!r}")
-    cfg = C.parse(rest, base=base)
-    return dataclasses.replace(cfg, run_dir=resume, resume=resume)
+# The argv -> Config step imports no jax; it lives in cli (kept here for callers).
+resolve = cli.resolve
+default_run_dir = cli.default_run_dir
 
 
 def _reduce(metrics: dict) -> tuple[dict, dict]:
@@ -128,24 +99,27 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
             f"run_dir={run_dir} already holds a run: pass resume={run_dir} to continue "
             "it, or choose another run_dir"
         )
-    main = sharding.is_main()  # with several processes only process 0 writes
-    sharding.sync("run_dir checked")  # before process 0 writes into it
-    if main:
-        os.makedirs(run_dir, exist_ok=True)
-        io.atomic_write(os.path.join(run_dir, "config.json"), C.dumps(cfg).encode())
+    # Read and verify the checkpoint before anything is built or compiled.
+    stored = io.read_checkpoint(run_dir) if cfg.resume else None
     env = envs.make(
         cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal
     )
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
+    if cfg.resume:
+        template = jax.eval_shape(program.init, keys, pools)
+        runner, meta = io.load_runner(run_dir, template, stored)
+        stored = None  # the runner holds the arrays now
+    main = sharding.is_main()  # with several processes only process 0 writes
+    sharding.sync("run_dir checked")  # before process 0 writes into it
+    if main:  # only now: refused input (and a failed resume) leave the dir as it was
+        os.makedirs(run_dir, exist_ok=True)
+        io.atomic_write(os.path.join(run_dir, "config.json"), C.dumps(cfg).encode())
     log = io.JsonlWriter(os.path.join(run_dir, "metrics.jsonl"), enabled=main)
     n, per_chunk = cfg.env.num_envs, iters_per_chunk(cfg) * cfg.env.num_envs
     total_chunks = num_chunks(cfg)
 
     if cfg.resume:
-        runner, meta = io.load_runner(
-            run_dir, jax.eval_shape(program.init, keys, pools)
-        )
         chunk, env_steps = meta["chunk"], meta["env_steps"]
         log.truncate_after("env_steps", env_steps)
     else:
