@@ -91,27 +91,69 @@ def read_checked(path: str, what: str = "checkpoint") -> memoryview:
     match the stored sha256. A file without the header (written before checksums
     existed) is returned whole, unverified, after a one-line warning on stderr.
     """
+    payload, verified = _read(path, what)
+    if not verified:
+        unverified(path, what)
+    return payload
+
+
+def _read(path: str, what: str) -> tuple[memoryview, bool]:
+    """(payload, whether a checksum verified it); raises on a missing or damaged file."""
     if not os.path.isfile(path):
         raise CheckpointError(f"no {what} at {path}")
     with open(path, "rb") as f:
         blob = memoryview(f.read())
-    if bytes(blob[: len(MAGIC)]) != MAGIC:
+    stored = _stored_digest(bytes(blob[:HEADER]))
+    if stored is None:
+        return blob, False
+    _compare(path, what, stored, hashlib.sha256(blob[HEADER:]).hexdigest())
+    return blob[HEADER:], True
+
+
+def verify_checked(path: str, what: str = "checkpoint") -> None:
+    """read_checked's checks without holding the file (no warning for one without)."""
+    if not os.path.isfile(path):
+        raise CheckpointError(f"no {what} at {path}")
+    with open(path, "rb") as f:
+        stored = _stored_digest(f.read(HEADER))
+        if stored is None:
+            return
+        h = hashlib.sha256()
+        while chunk := f.read(1 << 24):
+            h.update(chunk)
+    _compare(path, what, stored, h.hexdigest())
+
+
+_warned: set[str] = set()
+
+
+def unverified(path: str, what: str) -> None:
+    """The one-line warning for a file without a checksum (once per file)."""
+    if path not in _warned:
+        _warned.add(path)
         print(
             f"warning: {what} {path} has no checksum (written by an older version); "
             "loading it unverified",
             file=sys.stderr,
         )
-        return blob
-    stored = bytes(blob[len(MAGIC) : HEADER - 1]).decode("ascii", "replace")
-    payload = blob[HEADER:]
-    actual = hashlib.sha256(payload).hexdigest()
-    if bytes(blob[HEADER - 1 : HEADER]) != b"\n" or stored != actual:
+
+
+def _stored_digest(header: bytes) -> str | None:
+    """The hex digest of a write_checked header; None for a file without one."""
+    if header[: len(MAGIC)] != MAGIC:
+        return None
+    if header[-1:] != b"\n":
+        return ""  # a damaged header never matches
+    return header[len(MAGIC) : -1].decode("ascii", "replace")
+
+
+def _compare(path: str, what: str, stored: str, actual: str) -> None:
+    if stored != actual:
         raise CheckpointError(
             f"corrupt {what} {path}: its sha256 does not match the one stored with it "
-            f"({actual[:12]}... vs {stored[:12]}...); the file was damaged after it was "
-            "written"
+            f"({actual[:12]}... vs {stored[:12] or '?'}...); the file was damaged after "
+            "it was written"
         )
-    return payload
 
 
 class Stored(NamedTuple):
@@ -127,7 +169,7 @@ def read_checkpoint(run_dir: str) -> Stored:
     from flax import serialization
 
     path = os.path.join(run_dir, CHECKPOINT)
-    payload = read_checked(path)
+    payload, verified = _read(path, "checkpoint")
     try:
         tree = serialization.msgpack_restore(payload)
         meta, leaves = json.loads(tree["meta"]), tree["leaves"]
@@ -135,6 +177,8 @@ def read_checkpoint(run_dir: str) -> Stored:
         raise CheckpointError(
             f"corrupt checkpoint {path}: {type(e).__name__}"
         ) from None
+    if not verified:  # only a file that decodes is worth the warning
+        unverified(path, "checkpoint")
     return Stored(path, meta, leaves)
 
 

@@ -89,8 +89,12 @@ def test_cli_errors_are_one_line(pixel_run, tmp_path):
     assert r.returncode == 0 and "counterfactual" in r.stdout
     assert _cli().returncode == 2 and _cli(tmp_path / "nope").returncode == 2
     r = _cli(tmp_path)
-    assert r.returncode == 1 and "no config.json" in r.stderr
+    assert r.returncode == 2 and "no config.json" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+    for bad, msg in (("contexts=-0.2", "non-physical"), ("agent=3", "out of range")):
+        r = _cli(pixel_run, bad)  # refused before jax starts, like the key typo
+        assert r.returncode == 2 and msg in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1
     # The same errors in-process (no second jax start-up).
     shutil.copy(os.path.join(pixel_run, "config.json"), tmp_path)
     with pytest.raises(io.CheckpointError, match="no checkpoint"):

@@ -167,17 +167,55 @@ def test_cli_errors_are_one_line(tmp_path):
     assert r.returncode == 2 and "did you mean 'mode'" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     r = _cli("env=cartpole", "setting=specific", "env.context=-9.8,0.5")
-    assert r.returncode != 0 and "non-physical context" in r.stderr
-    r = _cli(f"resume={tmp_path}")
-    assert r.returncode != 0 and "no config.json" in r.stderr
+    assert r.returncode == 2 and "non-physical context" in r.stderr
+    for resume in (tmp_path, tmp_path / "missing"):  # no config.json / no such dir
+        r = _cli(f"resume={resume}")
+        assert r.returncode == 2 and "cannot resume" in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     (tmp_path / "old").mkdir()
     (tmp_path / "old" / io.CHECKPOINT).write_bytes(b"a run")
     r = _cli(f"run_dir={tmp_path / 'old'}", "model=debug")
-    assert r.returncode != 0 and "already holds a run" in r.stderr
+    assert r.returncode == 2 and "already holds a run" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert (tmp_path / "old" / io.CHECKPOINT).read_bytes() == b"a run"
+    for bad in ("steps=-5", "train.checkpoint_every=0", "seeds=0,0"):
+        r = _cli(f"run_dir={tmp_path / 'new'}", "model=debug", bad)
+        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "new").exists()  # nothing written for refused input
     r = _cli("--help")
     assert r.returncode == 0 and "model.deter" in r.stdout
+
+
+def test_damaged_checkpoint_is_refused_before_building_and_keeps_config(
+    full_run, tmp_path, monkeypatch
+):
+    import shutil
+
+    broken = tmp_path / "broken"
+    shutil.copytree(full_run, broken)
+    before = (broken / "config.json").read_bytes()
+    path = broken / io.CHECKPOINT
+    size = path.stat().st_size
+    with open(path, "r+b") as f:  # flip bytes in place, deep in the weights
+        f.seek(size // 2)
+        chunk = f.read(8)
+        f.seek(size // 2)
+        f.write(bytes(b ^ 0xFF for b in chunk))
+    assert path.stat().st_size == size
+    cfg = trainer.resolve([f"resume={broken}", "steps=100000", "progress=false"])
+
+    def built(*a, **k):
+        raise AssertionError("the program was built before the checksum was checked")
+
+    monkeypatch.setattr(trainer, "make_program", built)
+    with pytest.raises(io.CheckpointError, match="corrupt checkpoint .*sha256"):
+        trainer.train(cfg)
+    assert (broken / "config.json").read_bytes() == before
+    monkeypatch.undo()
+    r = _cli(f"resume={broken}", "steps=100000")
+    assert r.returncode == 2 and "corrupt checkpoint" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert (broken / "config.json").read_bytes() == before
 
 
 def test_corrupt_checkpoint_is_a_clear_error(full_run, tmp_path):
