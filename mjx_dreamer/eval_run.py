@@ -12,6 +12,7 @@ import numpy as np
 import envs
 from mjx_dreamer import config as C
 from mjx_dreamer import io, sharding
+from mjx_dreamer.config import RANDOM_SEEDS
 from mjx_dreamer.evaluate import make_evaluate
 from mjx_dreamer.train_loop import agent_specs, make_program, training_pools
 
@@ -28,13 +29,14 @@ def load_run(run_dir: str):
             cfg = C.from_dict(json.load(f))
     except (json.JSONDecodeError, TypeError) as e:
         raise io.CheckpointError(f"corrupt config.json in {run_dir}: {e}") from None
+    stored = io.read_checkpoint(run_dir)  # verified before anything is built
     env = envs.make(
         cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal
     )
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
     template = jax.eval_shape(program.init, keys, pools)
-    runner, meta = io.load_runner(run_dir, template)
+    runner, meta = io.load_runner(run_dir, template, stored)
     return cfg, env, program, runner, meta
 
 
@@ -104,9 +106,7 @@ def evaluate_run(
         }
         rows += _rows(base, contexts[g], out.returns[g], out.lengths[g], grid_index)
     if random_baseline:
-        rows += _random_rows(
-            cfg, env, program, runner, specs, grid, episodes, seed, grid_index
-        )
+        rows += _random_rows(cfg, env, program, runner, episodes, seed, grid_index)
     text = "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows)
     # Atomic replace: a second evaluation replaces the file, a killed one leaves the old.
     if sharding.is_main():  # with several processes, every one holds all rows
@@ -121,23 +121,22 @@ def evaluate_run(
     }
 
 
-def _random_rows(cfg, env, program, runner, specs, grid, episodes, seed, grid_index):
-    """Uniform-random policy on the grid and the expert contexts, one row set per seed."""
-    space = env.contexts
-    experts = np.asarray(
-        list(dict.fromkeys(tuple(map(float, c)) for c in space.experts))
-    )
-    contexts = np.concatenate([grid, experts]).astype(np.float32)
-    seeds = sorted({s.seed for s in specs}, key=[s.seed for s in specs].index)
-    # Every seed has at least one agent; its state only shapes the (unused) policy carry.
-    first = jax.tree.map(lambda x: x[: len(seeds)], runner.agent)
+def _random_rows(cfg, env, program, runner, episodes, seed, grid_index):
+    """Uniform-random policy at the 20 expert contexts for config.RANDOM_SEEDS.
+
+    The same seeds, contexts and single device whatever the run's agents, obs or device
+    count, so every run's file holds the same random rows (the report pools them).
+    """
+    experts = list(dict.fromkeys(tuple(map(float, c)) for c in env.contexts.experts))
+    contexts = np.asarray(experts, np.float32)
+    seeds = RANDOM_SEEDS
+    # The random policy never reads the agent; its state only shapes the unused carry.
+    one = sharding.to_host(jax.tree.map(lambda x: x[:1], runner.agent))
+    first = jax.tree.map(lambda x: np.repeat(x, len(seeds), 0), one)
     keys = np.stack(
         [np.asarray(jax.random.fold_in(jax.random.PRNGKey(seed), s)) for s in seeds]
     )
-    mesh = sharding.agent_mesh(len(seeds), cfg.devices)
-    evaluate = make_evaluate(
-        env, program.agent, episodes, random_policy=True, mesh=mesh
-    )
+    evaluate = make_evaluate(env, program.agent, episodes, random_policy=True)
     ctx = np.broadcast_to(contexts, (len(seeds), *contexts.shape))
     out = sharding.to_host(evaluate(first, ctx, keys))
     rows = []

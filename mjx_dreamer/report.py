@@ -1,7 +1,6 @@
 """Paper-style report from eval.jsonl files: Table 1, Fig. 2/3 plots, POI (benchmark.md 8-12).
 
-python -m mjx_dreamer.report <eval.jsonl | run dir ...> out=<dir> [reps=2000 seed=0
-    tie=first|last drop_seed=none|8 policy=sampled|deterministic expert=measured|max]
+python eval.py report <eval.jsonl | run dir ...> [key=value ...]  (keys: HELP below)
 
 expert=max scores against the env's maximum return (its episode length: CartPole 500,
 Walker 1000) at every expert context instead of trained experts; the paper's CartPole
@@ -12,24 +11,32 @@ the paper's normalisation without training 21 experts. Random baselines stay mea
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import json
 import os
 import sys
 import warnings
+from collections import defaultdict
 
 import numpy as np
 
+from mjx_dreamer import report_plots as plots
 from mjx_dreamer import scoring as sc
 
 ENVS, OBS = ("cartpole", "walker"), ("features", "pixels")
+HELP = """report keys (default):
+  out=report           output directory: table.md, table.csv, scores.json, *.png
+  reps=2000            bootstrap replicates of each 95% CI
+  seed=0               bootstrap seed (the evaluation seed is eval.py's seed=)
+  tie=first            first | last: the expert a nearest-expert tie goes to
+  drop_seed=none       none | <run index>: drop that run from 10-run aggregate blocks
+  policy=sampled       sampled | deterministic: which evaluation rows are scored
+  expert=measured      measured (trained expert runs) | max (the env's maximum return)
+Inputs: eval.jsonl files, or directories searched for eval*.jsonl (a run directory
+without one is refused: evaluate it first). Random baseline at an expert context: the
+uniform random policy's mean return per seed (seeds 0,42,1337,13,71, every distinct
+row's episodes pooled), max over seeds, whichever runs are given."""
 EXPERT_MODES = ("measured", "max")  # trained experts, or the env's maximum return
-NAMES = {"default": "Default", "hidden": "Hidden", "concat": "Concat", "crssm": "cRSSM"}
-COLORS = {"default": "C0", "hidden": "C1", "concat": "C2", "crssm": "C3"}
-REGION_LABEL = {
-    "I": "Interpolation",
-    "E": "Extrapolation",
-    "I+E": "Inter+Extrapolation",
-}
 # Paper Table 1 (benchmark.md 12.1): per row CP-feat, CP-pix, W-feat, W-pix x (I, E, I+E).
 _PAPER = """
 single_0 default 1 1 - 1 .938 - .903 .561 - .940 .546 -
@@ -53,20 +60,51 @@ PAPER = {
 }
 
 
+class ReportError(ValueError):
+    """Input the report cannot score (printed as one line, exit status 2)."""
+
+
 def load_rows(paths: list[str]) -> tuple[list[dict], list[str]]:
-    """Rows of eval*.jsonl files or run dirs (searched recursively), and the files read."""
-    files = []
+    """Rows of eval*.jsonl files or run dirs (searched recursively), and the files read.
+
+    Every row is tagged with its file (``_file``). Refuses missing paths, unreadable
+    rows and run directories (those with a config.json) without an eval*.jsonl.
+    """
+    files, bare = [], []
     for p in paths:
+        if not os.path.exists(p):
+            raise ReportError(f"no such file or directory: {p}")
         if not os.path.isdir(p):
             files.append(p)
             continue
+        found, before = [], len(bare)
         for root, _, names in sorted(os.walk(p)):
-            names = [n for n in sorted(names) if n.startswith("eval")]
-            files += [os.path.join(root, n) for n in names if n.endswith(".jsonl")]
+            evals = [n for n in sorted(names) if n.startswith("eval")]
+            evals = [os.path.join(root, n) for n in evals if n.endswith(".jsonl")]
+            if "config.json" in names and not evals:
+                bare.append(root)
+            found += evals
+        if not found and len(bare) == before:
+            bare.append(p)
+        files += found
+    if bare:
+        raise ReportError(
+            f"no eval.jsonl in {', '.join(bare)}: run python eval.py <run dir> first"
+        )
     rows = []
     for f in files:
         with open(f) as fh:
-            rows += [json.loads(ln) for ln in fh if ln.strip()]
+            for i, ln in enumerate(fh, 1):
+                if not ln.strip():
+                    continue
+                try:
+                    r = json.loads(ln)
+                    r["context"], r["seed"], r["mean"]  # noqa: B018 (required keys)
+                except (json.JSONDecodeError, KeyError, TypeError) as e:
+                    raise ReportError(
+                        f"{f}:{i} is not an eval row ({type(e).__name__}: {e})"
+                    ) from None
+                rows.append(r | {"_file": f})
     return rows, files
 
 
@@ -107,11 +145,27 @@ def _experts(
     else:
         ex = [r for r in mine if r.get("setting") == "specific"]
         ex = [r for r in ex if r.get("policy", "sampled") == policy]
-        ex = [r for r in ex if r.get("obs") == "features"] or ex
-    # Random rows come with every run: use the expert seeds (9.1: 5 seeds), features.
+        feat = [r for r in ex if r.get("obs") == "features"]
+        if feat and len(feat) < len(ex):
+            _drop(
+                notes,
+                [r for r in ex if r.get("obs") != "features"],
+                "pixel experts not used (featurised experts are)",
+            )
+        ex = feat or ex
+    # The random policy ignores observations: every random row of the env counts.
     rnd = [r for r in mine if r.get("policy") == "random"]
-    rnd = [r for r in rnd if r.get("obs") == "features"] or rnd
-    rnd = [r for r in rnd if r["seed"] in {e["seed"] for e in ex}] or rnd
+    seeds = sc.random_seeds(rnd)
+    _drop(
+        notes,
+        [r for r in rnd if r["seed"] not in seeds],
+        f"random rows of seeds outside the baseline's {','.join(map(str, seeds))}",
+    )
+    if rnd and set(seeds) != set(sc.RANDOM_SEEDS):
+        notes.append(
+            f"{env}: random baseline from seeds {','.join(map(str, seeds))} only "
+            f"(the baseline's seeds are {','.join(map(str, sc.RANDOM_SEEDS))})"
+        )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         keys, er, rr = sc.expert_table(space, ex, rnd)
@@ -124,7 +178,53 @@ def _experts(
     if missing:
         miss = ", ".join(map(_t, sorted(missing)))
         notes.append(f"{env}: no expert runs for {miss} (next-nearest used)")
+    for i in np.flatnonzero(er <= rr):
+        msg = (
+            f"{env}: WARNING expert {_t(keys[i])} returns {er[i]:.1f}, at or below "
+            f"random ({rr[i]:.1f}): scores normalised by it are meaningless"
+        )
+        notes.append(msg)  # main() prints these on stderr too
     return keys, er, rr
+
+
+def _drop(notes: list[str], rows: list[dict], why: str) -> None:
+    """One note per (file, agent, checkpoint) group of rows left out of the scores."""
+    groups: dict[tuple, int] = {}
+    for r in rows:
+        k = (r.get("_file", "?"), *(r.get(x) for x in ("env", "obs", "mode")))
+        k += (r.get("setting"), r.get("seed"), r.get("checkpoint_step", 0))
+        k += (r.get("policy", "sampled"),)
+        groups[k] = groups.get(k, 0) + 1
+    for (f, e, o, m, s, seed, t, pol), n in groups.items():
+        notes.append(
+            f"dropped {n} rows of {f} ({e} {o} {m} {s} seed {seed} checkpoint {t} "
+            f"policy {pol}): {why}"
+        )
+
+
+def _unscored(rows: list[dict], policy: str, notes: list[str]) -> list[dict]:
+    """Rows any comparison or baseline can use; notes name every other row."""
+    keep, by_why = [], defaultdict(list)
+    for r in rows:
+        pol, m, s = r.get("policy", "sampled"), r.get("mode"), r.get("setting")
+        if r.get("env") not in ENVS:
+            by_why[f"env {r.get('env')!r} is not one of {list(ENVS)}"].append(r)
+        elif pol == "random":
+            keep.append(r)
+        elif pol != policy:
+            by_why[f"policy {pol} (the report scores policy={policy})"].append(r)
+        elif s == "specific" or (
+            m in sc.METHODS and (m == "default" or s in sc.COMPARISONS)
+        ):
+            keep.append(r)
+        else:
+            by_why[f"no comparison scores mode={m} setting={s}"].append(r)
+    for why, rs in by_why.items():
+        _drop(notes, rs, why)
+    kept, dropped = sc.latest_rows([r for r in keep if r.get("policy") != "random"])
+    for why in dict.fromkeys(w for _, w in dropped):
+        _drop(notes, [r for r, w in dropped if w == why], why)
+    return kept + [r for r in keep if r.get("policy") == "random"]
 
 
 def build_report(
@@ -140,10 +240,13 @@ def build_report(
 ) -> dict:
     """eval.jsonl files / run dirs -> out_dir/{table.md, table.csv, scores.json, *.png}."""
     if expert not in EXPERT_MODES:
-        raise ValueError(f"expert={expert!r}: choose {' or '.join(EXPERT_MODES)}")
+        raise ReportError(f"expert={expert!r}: choose {' or '.join(EXPERT_MODES)}")
     rows, files = load_rows(eval_files)
-    os.makedirs(out_dir, exist_ok=True)
+    if not rows:
+        raise ReportError(f"no evaluation rows in {', '.join(files) or 'the inputs'}")
     notes: list[str] = []
+    read = len(rows)
+    rows = _unscored(rows, policy, notes)
     present = [e for e in ENVS if any(r.get("env") == e for r in rows)]
     if spaces is None:
         import envs
@@ -167,13 +270,22 @@ def build_report(
                         notes.append(f"{env}/{obs}/{s}/{m}: dropped {c.dropped_seeds}")
     if any(raw.values()) and not all(raw.values()):
         notes.append("aggregate leaves out envs without experts (raw returns)")
-    meta = dict(
-        files=files, rows=len(rows), reps=reps, seed=seed, tie=tie, expert=expert
-    )
+    if not comps:
+        raise ReportError(
+            f"nothing to score in {len(files)} files: no rows of a scored "
+            f"(mode, setting) with policy={policy}"
+        )
+    meta = dict(files=files, rows=read, reps=reps, seed=seed, tie=tie, expert=expert)
     meta |= dict(policy=policy, drop_seed_index=drop_seed_index, raw=raw)
     meta["ci"] = "stratified bootstrap 95% percentile interval (rliable)"
     out = dict(meta=meta, notes=notes, experts=experts)
     out |= sc.summarize(comps, reps, seed, drop_seed_index)
+    for ex in experts.values():
+        bad = ex["expert"] <= ex["random"]
+        ex["at_or_below_random"] = [
+            k for k, b in zip(ex["keys"].tolist(), bad, strict=True) if b
+        ]
+    os.makedirs(out_dir, exist_ok=True)
     out["comparisons"] = [
         dict(zip(("env", "obs"), k, strict=False)) | dataclasses.asdict(c)
         for k, c in comps.items()
@@ -181,8 +293,8 @@ def build_report(
     with open(os.path.join(out_dir, "scores.json"), "w") as f:
         json.dump(_js(out), f, indent=1)
     _write_tables(out_dir, out, comps)
-    _plot_returns(out_dir, comps, spaces, experts)
-    _plot_aggregate(out_dir, out)
+    plots.plot_returns(out_dir, comps, spaces, experts)
+    plots.plot_aggregate(out_dir, out)
     return out
 
 
@@ -313,91 +425,12 @@ def _write_tables(out_dir: str, out: dict, comps: dict) -> None:
         f.write("\n".join(md) + "\n")
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+CHOICES = {"tie": ("first", "last"), "policy": ("sampled", "deterministic")}
+CHOICES["expert"] = EXPERT_MODES
 
 
-def _plot_returns(out_dir: str, comps: dict, spaces: dict, experts: dict) -> None:
-    """Fig. 2 style: mean +- SE over seeds of per-seed mean returns along each swept axis."""
-    plt = _pyplot()
-    for env, obs, s in dict.fromkeys(k[:3] for k in comps):
-        space = spaces[env]
-        grid, changed = space.grid()
-        dims = [0, 1] if s == "dual" else [int(s[-1])]
-        fig, axs = plt.subplots(1, len(dims), figsize=(6 * len(dims), 4), squeeze=False)
-        for ax, d in zip(axs[0], dims, strict=True):
-            pts = sorted(
-                (i for i, ch in enumerate(changed) if ch in ((), (d,))),
-                key=lambda i: grid[i, d],
-            )
-            ref = None
-            for m in sc.METHODS:
-                if (c := comps.get((env, obs, s, m))) is None:
-                    continue
-                pos = list(c.grid_index)
-                cols = [pos.index(i) for i in pts if i in pos]
-                x, r = c.contexts[cols, d], c.returns[:, cols]
-                mu = r.mean(0)
-                se = r.std(0, ddof=1) / np.sqrt(len(r)) if len(r) > 1 else 0 * mu
-                label = f"{NAMES[m]} ({len(r)} seeds)"
-                ax.plot(x, mu, "o-", color=COLORS[m], label=label)
-                ax.fill_between(x, mu - se, mu + se, color=COLORS[m], alpha=0.2)
-                if ref is None and not c.raw:
-                    ref = (x, c.nearest[cols])
-            if ref is not None:
-                (x, idx), ex = ref, experts[env]
-                ax.step(x, ex["expert"][idx], "k--", where="mid", label="expert")
-                ax.step(x, ex["random"][idx], "k:", where="mid", label="random")
-                other = np.arange(space.dim) != d
-                on = np.all(ex["keys"][:, other] == sc.snap(space.defaults)[other], 1)
-                ax.plot(ex["keys"][on, d], ex["expert"][on], "k^", label="expert ctx")
-            lo, hi = space.train_lo[d], space.train_hi[d]
-            ax.axvspan(lo, hi, color="grey", alpha=0.12, label="train range")
-            title = f"{env} {obs}, trained {s}"
-            ax.set(xlabel=space.names[d], ylabel="return", title=title)
-            ax.legend(fontsize=7)
-        fig.tight_layout()
-        fig.savefig(os.path.join(out_dir, f"returns_{env}_{obs}_{s}.png"), dpi=90)
-        plt.close(fig)
-
-
-def _plot_aggregate(out_dir: str, out: dict) -> None:
-    """aggregate_iqm.png (Fig. 3) and poi.png (P(cRSSM > Y)), rows obs x cols regions."""
-    plt = _pyplot()
-    jobs = [("aggregate_iqm", "iqm", out["aggregate"])]
-    for name, key, recs in jobs + [("poi", "poi", out["aggregate_poi"])]:
-        obs = [o for o in OBS if any(a["obs"] == o for a in recs)]
-        if not obs:
-            continue
-        size = (12, 0.8 + 1.8 * len(obs))
-        fig, axs = plt.subplots(len(obs), 3, figsize=size, squeeze=False)
-        for i, o in enumerate(obs):
-            for j, r in enumerate(sc.REGIONS):
-                ax = axs[i, j]
-                items = [a for a in recs if (a["obs"], a["region"]) == (o, r)]
-                ms = [a.get("vs", a.get("method")) for a in items]
-                for y, (a, m) in enumerate(zip(items, ms, strict=True)):
-                    ax.hlines(y, a["lo"], a["hi"], color=COLORS[m], lw=10, alpha=0.7)
-                    ax.vlines(a[key], y - 0.3, y + 0.3, color="k")
-                ax.set_yticks(range(len(items)), [NAMES[m] for m in ms])
-                ax.margins(x=0.15)
-                if key == "poi":
-                    ax.axvline(0.5, color="r", ls="--")
-                ax.set_title(f"{o}: {REGION_LABEL[r]}", fontsize=9)
-                ax.set_xlabel("IQM" if key == "iqm" else "P(cRSSM > Y)")
-        fig.tight_layout()
-        fig.savefig(os.path.join(out_dir, f"{name}.png"), dpi=90)
-        plt.close(fig)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """CLI: eval.jsonl files / run dirs, then key=value options (see module docstring)."""
-    argv = sys.argv[1:] if argv is None else argv
+def _options(argv: list[str]) -> tuple[list[str], dict]:
+    """argv -> (input paths, build_report keyword arguments); ReportError names the key."""
     opts = dict(out="report", reps="2000", seed="0", tie="first", drop_seed="none")
     opts |= dict(policy="sampled", expert="measured")
     paths = []
@@ -405,26 +438,53 @@ def main(argv: list[str] | None = None) -> int:
         k, eq, v = a.partition("=")
         if eq and not os.path.exists(a):
             if k not in opts:
-                raise SystemExit(f"unknown option {k!r}; options: {', '.join(opts)}")
+                hint = difflib.get_close_matches(k, opts, n=1)
+                extra = f"; did you mean {hint[0]!r}?" if hint else ""
+                raise ReportError(
+                    f"unknown report key {k!r}{extra} (keys: {', '.join(opts)})"
+                )
             opts[k] = v
         else:
             paths.append(a)
     if not paths:
-        raise SystemExit(__doc__)
-    drop = None if opts["drop_seed"].lower() in ("none", "") else int(opts["drop_seed"])
-    kw = dict(
-        tie=opts["tie"],
-        drop_seed_index=drop,
-        policy=opts["policy"],
-        expert=opts["expert"],
+        raise ReportError("give eval.jsonl files or run directories (see --help)")
+
+    def integer(key: str, low: int) -> int:
+        try:
+            v = int(opts[key].replace("_", ""))
+        except ValueError:
+            raise ReportError(f"{key}={opts[key]!r} is not a valid int") from None
+        if v < low:
+            raise ReportError(f"{key} must be >= {low}, got {v}")
+        return v
+
+    for key, allowed in CHOICES.items():
+        if opts[key] not in allowed:
+            raise ReportError(f"{key}={opts[key]!r}: choose {' or '.join(allowed)}")
+    drop = (
+        None if opts["drop_seed"].lower() in ("none", "") else integer("drop_seed", 0)
     )
+    kw = dict(out_dir=opts["out"], reps=integer("reps", 1), seed=integer("seed", 0))
+    kw |= dict(tie=opts["tie"], drop_seed_index=drop, policy=opts["policy"])
+    return paths, kw | dict(expert=opts["expert"])
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI (python eval.py report ...): exit status 0 done, 2 refused input (one line)."""
+    argv = sys.argv[1:] if argv is None else argv
+    if any(a in ("-h", "--help", "help") for a in argv):
+        print(HELP)
+        return 0
     try:
-        out = build_report(
-            paths, opts["out"], int(opts["reps"]), int(opts["seed"]), **kw
-        )
-    except ValueError as e:  # a bad option value: one line, non-zero exit
-        raise SystemExit(f"error: {e}") from None
-    print(f"report: {opts['out']}/table.md ({len(out['cells'])} cells)")
+        paths, kw = _options(argv)
+        out = build_report(paths, **kw)
+    except (ReportError, OSError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    for note in out["notes"]:
+        if "WARNING" in note:
+            print(note.replace("WARNING ", "warning: ", 1), file=sys.stderr)
+    print(f"report: {kw['out_dir']}/table.md ({len(out['cells'])} cells)")
     return 0
 
 

@@ -21,6 +21,8 @@ import numpy as np
 from rliable import library as rly
 from rliable import metrics
 
+from mjx_dreamer.config import RANDOM_SEEDS
+
 METHODS = ("default", "hidden", "concat", "crssm")
 COMPARISONS = ("single_0", "single_1", "dual")
 REGIONS = ("I", "E", "I+E")
@@ -41,13 +43,46 @@ def seed_sort(seeds) -> list[int]:
     return sorted(set(seeds), key=lambda s: (rank.get(s, len(rank)), s))
 
 
+def _step(r: dict) -> int:
+    return int(r.get("checkpoint_step", 0))
+
+
+def latest_rows(rows: list[dict]) -> tuple[list[dict], list[tuple[dict, str]]]:
+    """Per agent (env, obs, mode, setting, seed, policy; expert context), keep one file's
+    rows of its largest checkpoint_step -> (kept, [(dropped row, why)]).
+
+    Rows tagged with ``_file`` (report.load_rows) that repeat an agent at the same step
+    are kept from the first file only; untagged rows are never treated as repeats.
+    """
+    group = lambda r: (
+        *(r.get(k) for k in ("env", "obs", "mode", "setting", "seed")),
+        r.get("policy", "sampled"),
+        tuple(snap(r["context"])) if r.get("setting") == "specific" else None,
+    )
+    best: dict[tuple, tuple[int, str | None]] = {}
+    for r in rows:
+        g, t, f = group(r), _step(r), r.get("_file")
+        if g not in best or t > best[g][0]:
+            best[g] = (t, f)
+    kept, dropped = [], []
+    for r in rows:
+        t, f = best[group(r)]
+        if _step(r) < t:
+            dropped.append((r, f"superseded by checkpoint {t} ({f or 'same files'})"))
+        elif f is not None and r.get("_file") not in (None, f):
+            dropped.append((r, f"same agent and checkpoint as in {f}"))
+        else:
+            kept.append(r)
+    return kept, dropped
+
+
 def _latest(rows: list[dict]) -> list[dict]:
     """Keep, per seed, only the rows of its largest checkpoint_step."""
     best: dict[int, int] = {}
     for r in rows:
-        s, t = r["seed"], r.get("checkpoint_step", 0)
+        s, t = r["seed"], _step(r)
         best[s] = max(best.get(s, t), t)
-    return [r for r in rows if r.get("checkpoint_step", 0) == best[r["seed"]]]
+    return [r for r in rows if _step(r) == best[r["seed"]]]
 
 
 def _best_mean(rows: list[dict]) -> float:
@@ -56,22 +91,52 @@ def _best_mean(rows: list[dict]) -> float:
     return max((float(r["mean"]) for r in rows), default=float("nan"))
 
 
+def random_seeds(random_rows: list[dict]) -> tuple[int, ...]:
+    """Seeds the baseline uses: RANDOM_SEEDS where any is present, else every seed."""
+    seeds = {r["seed"] for r in random_rows}
+    return tuple(s for s in RANDOM_SEEDS if s in seeds) or tuple(seed_sort(seeds))
+
+
+def random_returns(rows: list[dict]) -> tuple[float, dict[int, int]]:
+    """Random-policy return at one context from its rows -> (return, episodes per seed).
+
+    Per seed, the mean over the episodes of every distinct row (the same row in several
+    files counts once; two rows of one context in a file are both episodes of it), then
+    the max over seeds, as the paper takes the best mean among its seeds. NaN if none.
+    """
+    episodes: dict[int, dict[tuple, list[float]]] = defaultdict(dict)
+    for r in rows:
+        rets = [float(x) for x in r.get("returns") or [r["mean"]]]
+        episodes[r["seed"]][tuple(rets)] = rets
+    means = {
+        s: float(np.mean([x for rets in d.values() for x in rets]))
+        for s, d in episodes.items()
+    }
+    counts = {s: sum(map(len, d.values())) for s, d in episodes.items()}
+    return max(means.values(), default=float("nan")), counts
+
+
 def expert_table(
     space, expert_rows: list[dict], random_rows: list[dict], missing_random: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Expert keys [X, C] (9.2 order, deduped, only those with runs), expert/random returns [X]."""
+    """Expert keys [X, C] (9.2 order, deduped, only those with runs), expert/random returns [X].
+
+    Random returns come from random_returns over the rows of random_seeds only.
+    """
+    seeds = set(random_seeds(random_rows))
     by_ctx_e, by_ctx_r = defaultdict(list), defaultdict(list)
     for r in expert_rows:
         by_ctx_e[tuple(snap(r["context"]))].append(r)
     for r in random_rows:
-        by_ctx_r[tuple(snap(r["context"]))].append(r)
+        if r["seed"] in seeds:
+            by_ctx_r[tuple(snap(r["context"]))].append(r)
     keys: list[tuple] = []
     for e in space.experts:
         k = tuple(snap(e))
         if k not in keys and by_ctx_e.get(k):
             keys.append(k)
     exp = np.array([_best_mean(by_ctx_e[k]) for k in keys], np.float64)
-    rnd = np.array([_best_mean(by_ctx_r.get(k, [])) for k in keys], np.float64)
+    rnd = np.array([random_returns(by_ctx_r.get(k, []))[0] for k in keys], np.float64)
     if np.isnan(rnd).any():
         missing = [tuple(map(float, keys[i])) for i in np.flatnonzero(np.isnan(rnd))]
         warnings.warn(

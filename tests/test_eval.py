@@ -40,7 +40,7 @@ def test_grid_eval_rows_and_reproducibility(run_dir):
     rows = _rows(run_dir)
     agents = [r for r in rows if r["policy"] == "sampled"]
     random = [r for r in rows if r["policy"] == "random"]
-    assert len(agents) == 2 * 84 and len(random) == 2 * (84 + 20)
+    assert len(agents) == 2 * 84 and len(random) == 5 * 20
     assert {r["seed"] for r in agents} == {0, 42}
     assert sorted({r["context_index"] for r in agents}) == list(range(84))
     for r in agents:
@@ -81,8 +81,10 @@ def _eval_cli(*args):
 
 def test_missing_and_corrupt_checkpoints_are_one_line_errors(run_dir, tmp_path):
     r = _eval_cli(str(tmp_path / "nope"))
-    assert r.returncode == 1 and "no config.json" in r.stderr
+    assert r.returncode == 2 and "is not a directory" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+    r = _eval_cli(str(tmp_path))
+    assert r.returncode == 2 and "no config.json" in r.stderr
     import shutil
 
     broken = tmp_path / "broken"
@@ -90,17 +92,37 @@ def test_missing_and_corrupt_checkpoints_are_one_line_errors(run_dir, tmp_path):
     with open(broken / io.CHECKPOINT, "wb") as f:
         f.write(b"\x00garbage")
     r = _eval_cli(str(broken), "episodes=1")
-    assert r.returncode == 1 and "corrupt checkpoint" in r.stderr, r.stderr
+    assert r.returncode == 2 and "corrupt checkpoint" in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     os.remove(broken / io.CHECKPOINT)
     r = _eval_cli(str(broken))
-    assert r.returncode == 1 and "no checkpoint" in r.stderr
+    assert r.returncode == 2 and "no checkpoint" in r.stderr
     r = _eval_cli(str(run_dir), "episdes=3")
-    assert r.returncode == 1 and "did you mean 'episodes'" in r.stderr
+    assert r.returncode == 2 and "did you mean 'episodes'" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     r = _eval_cli(str(run_dir), "random=maybe")
-    assert r.returncode == 1 and "not a bool" in r.stderr
+    assert r.returncode == 2 and "not a bool" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_random_rows_are_the_same_whatever_the_run(run_dir, tmp_path):
+    # The baseline's rows: seeds 0,42,1337,13,71 at the 20 expert contexts, on one
+    # device, so a run with other seeds, agents or devices writes the same rows.
+    import shutil
+
+    from mjx_dreamer import config as C
+
+    eval_run.evaluate_run(run_dir, episodes=2, seed=3)
+    rnd = [r for r in _rows(run_dir) if r["policy"] == "random"]
+    assert {r["seed"] for r in rnd} == set(C.RANDOM_SEEDS)
+    assert len({tuple(r["context"]) for r in rnd}) == 20 == len(rnd) // 5
+    other = tmp_path / "other"
+    shutil.copytree(run_dir, other)
+    cfg = json.loads((other / "config.json").read_text())
+    cfg["devices"] = 1  # the agents are no longer split over the 2 devices
+    (other / "config.json").write_text(json.dumps(cfg))
+    eval_run.evaluate_run(str(other), episodes=2, seed=3)
+    assert [r for r in _rows(other) if r["policy"] == "random"] == rnd
 
 
 def test_deterministic_policy_option(run_dir):

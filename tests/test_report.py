@@ -263,5 +263,159 @@ def test_expert_max_normalises_by_the_maximum_return(tmp_path):
     for c in res["comparisons"]:
         ret, score = np.asarray(c["returns"]), np.asarray(c["scores"])
         np.testing.assert_allclose(score, (ret - 20.0) / (500.0 - 20.0), rtol=1e-9)
-    with pytest.raises(SystemExit, match="measured or max"):
-        report.main([str(runs), f"out={out}", "expert=best"])
+
+
+def test_report_refuses_what_it_cannot_score(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    write_runs(str(runs), obs=("features",), seeds=(0,), methods=("crssm",))
+    bare = tmp_path / "bare"  # a run directory that was never evaluated
+    bare.mkdir()
+    (bare / "config.json").write_text("{}")
+    out = tmp_path / "out"
+    cases = [
+        ([str(tmp_path / "missing.jsonl")], "no such file or directory"),
+        ([str(runs), "reps=abc"], "reps='abc' is not a valid int"),
+        ([str(runs), "reps=0"], "reps must be >= 1"),
+        ([str(runs), "drop_seed=x"], "drop_seed='x'"),
+        ([str(runs), "tie=middle"], "tie='middle'"),
+        ([str(runs), "expert=best"], "measured or max"),
+        ([str(runs), "rep=5"], "did you mean 'reps'"),
+        ([str(bare)], f"no eval.jsonl in {bare}"),
+        ([str(runs), str(bare)], f"no eval.jsonl in {bare}"),
+        ([str(tmp_path / "empty")], "no eval.jsonl in"),
+        ([], "give eval.jsonl files"),
+    ]
+    (tmp_path / "empty").mkdir()
+    for args, msg in cases:
+        assert report.main([*args, f"out={out}"]) == 2, args
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and msg in err[0], (args, err)
+        assert not out.exists()  # nothing written for refused input
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text('{"seed": 0}\nnot json\n')
+    assert report.main([str(bad), f"out={out}"]) == 2
+    assert f"{bad}:1 is not an eval row" in capsys.readouterr().err
+
+
+def _random_file(path, env, rows_per_ctx, seeds=scoring.RANDOM_SEEDS):
+    """Random rows like eval_run writes: every seed at every unique expert context."""
+    with open(path, "w") as f:
+        for c in dict.fromkeys(SPACES[env].experts):
+            for seed in seeds:
+                for mean in rows_per_ctx:
+                    row = _row(env, "features", "random", "random", seed, c, -1, mean)
+                    f.write(json.dumps(row | {"policy": "random"}) + "\n")
+
+
+def test_random_baseline_pools_episodes_and_ignores_which_runs(tmp_path):
+    # Each file holds two random rows per expert context (23 and 19.6 mean): the
+    # baseline pools their episodes (21.3), it does not take the larger, and adding
+    # runs (with the same random rows, or an older checkpoint) leaves it unchanged.
+    runs = tmp_path / "runs"
+    write_runs(str(runs), obs=("features",), seeds=(0, 42), methods=("crssm",))
+    for d in runs.glob("*/*"):
+        if d.name.isdigit():
+            _random_file(d / "eval_random.jsonl", "cartpole", (23.0, 19.6))
+    for f in runs.glob("*/*/eval.jsonl"):  # drop write_runs' own random rows
+        rows = [json.loads(ln) for ln in f.read_text().splitlines()]
+        f.write_text(
+            "".join(json.dumps(r) + "\n" for r in rows if r["policy"] != "random")
+        )
+    ex = runs / "cartpole_experts" / "eval.jsonl"
+    ex.write_text(
+        "".join(ln + "\n" for ln in ex.read_text().splitlines() if '"random"' not in ln)
+    )
+    first = report.build_report(
+        [str(runs)], str(tmp_path / "a"), reps=20, spaces=SPACES
+    )
+    np.testing.assert_allclose(first["experts"]["cartpole"]["random"], 21.3)
+    # Another run: seed 0 again at an older checkpoint, with the same random rows.
+    old = runs / "older" / "0"
+    old.mkdir(parents=True)
+    src = runs / "cartpole_features_crssm_dual" / "0"
+    rows = [json.loads(ln) for ln in (src / "eval.jsonl").read_text().splitlines()]
+    (old / "eval.jsonl").write_text(
+        "".join(json.dumps(r | {"checkpoint_step": 1000}) + "\n" for r in rows)
+    )
+    _random_file(old / "eval_random.jsonl", "cartpole", (23.0, 19.6))
+    again = report.build_report(
+        [str(runs)], str(tmp_path / "b"), reps=20, spaces=SPACES
+    )
+    np.testing.assert_array_equal(
+        again["experts"]["cartpole"]["random"], first["experts"]["cartpole"]["random"]
+    )
+    assert [c["iqm"] for c in again["cells"]] == [c["iqm"] for c in first["cells"]]
+    dropped = [n for n in again["notes"] if str(old / "eval.jsonl") in n]
+    assert len(dropped) == 1 and "84 rows" in dropped[0], again["notes"]
+    assert "superseded by checkpoint 5000" in dropped[0]
+    md = (tmp_path / "b" / "table.md").read_text()
+    assert str(old / "eval.jsonl") in md.split("## Notes", 1)[1]
+    # Random rows of a seed outside the baseline's are listed, not used.
+    _random_file(old / "eval_seed3.jsonl", "cartpole", (400.0,), seeds=(3,))
+    third = report.build_report(
+        [str(runs)], str(tmp_path / "c"), reps=20, spaces=SPACES
+    )
+    np.testing.assert_array_equal(
+        third["experts"]["cartpole"]["random"], first["experts"]["cartpole"]["random"]
+    )
+    assert any("eval_seed3.jsonl" in n and "seeds outside" in n for n in third["notes"])
+
+
+def test_expert_at_or_below_random_is_flagged(tmp_path, capsys):
+    runs, out = tmp_path / "runs", tmp_path / "out"
+    write_runs(str(runs), obs=("features",), seeds=(0,), methods=("crssm",))
+    ex = runs / "cartpole_experts" / "eval.jsonl"
+    rows = [json.loads(ln) for ln in ex.read_text().splitlines()]
+    for r in rows:  # the (9.8, 0.1) expert scores 5, below the ~20 random return
+        if r["setting"] == "specific" and r["context"] == [9.8, 0.1]:
+            r["mean"] = 5.0
+    ex.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert report.main([str(runs), f"out={out}", "reps=20"]) == 0
+    err = capsys.readouterr().err
+    assert "warning: expert (9.8, 0.1) returns 5.0, at or below random" in err
+    res = json.loads((out / "scores.json").read_text())
+    assert res["experts"]["cartpole"]["at_or_below_random"] == [[9.8, 0.1]]
+    assert "at or below random" in (out / "table.md").read_text()
+
+
+def test_plots_label_the_shading_title_the_aggregate_and_keep_legends_off_data(
+    tmp_path,
+):
+    from mjx_dreamer import report_plots
+
+    runs, out = tmp_path / "runs", tmp_path / "out"
+    write_runs(str(runs), obs=("features",), seeds=(0, 42, 3))
+    res = report.build_report([str(runs)], str(out), reps=20, spaces=SPACES)
+    comps = {
+        (c["env"], c["obs"], c["setting"], c["method"]): c for c in res["comparisons"]
+    }
+    assert comps
+    # Rebuild the dual figure from the Comparison objects the report scored.
+    rows, _ = report.load_rows([str(runs)])
+    ex = report._experts(
+        rows, "cartpole", SPACES["cartpole"], "sampled", [], "measured"
+    )
+    experts = {"cartpole": dict(zip(("keys", "expert", "random"), ex, strict=True))}
+    objs = {}
+    for m in QUALITY:
+        c = scoring.score_matrix(rows, SPACES["cartpole"], "dual", m, ex)
+        objs[("cartpole", "features", "dual", m)] = c
+    fig = report_plots.returns_figure(
+        "cartpole", "features", "dual", objs, SPACES["cartpole"], experts
+    )
+    fig.canvas.draw()
+    (legend,) = fig.legends
+    texts = [t.get_text() for t in legend.get_texts()]
+    assert report_plots.SE_LABEL in texts and "training range" in texts
+    box = legend.get_window_extent()
+    for ax in fig.axes:
+        assert ax.get_legend() is None
+        assert not box.overlaps(ax.get_window_extent())
+    fig = report_plots.aggregate_figure(res["aggregate"])
+    assert "IQM" in fig._suptitle.get_text()
+    labels = [ax.get_xlabel() for ax in fig.axes]
+    assert "expert-normalised IQM" in labels
+    assert "optimality gap (expert-normalised)" in labels
+    iqm_ax = fig.axes[labels.index("expert-normalised IQM")]
+    xs = {ln.get_xdata()[0] for ln in iqm_ax.get_lines()}
+    assert {0.0, 1.0} <= xs
