@@ -108,7 +108,8 @@ def aggregate_figure(recs: list[dict], raw: bool = False):
     plt = _pyplot()
     rows = [(o, r) for o in ("features", "pixels") for r in sc.REGIONS]
     rows = [k for k in rows if any((a["obs"], a["region"]) == k for a in recs)]
-    fig, axs = plt.subplots(len(rows), 2, figsize=(10, 0.9 + 1.6 * len(rows)))
+    size = (10, 0.9 + 1.6 * len(rows))
+    fig, axs = plt.subplots(len(rows), 2, figsize=size, layout="constrained")
     axs = np.atleast_2d(axs)
     score = "raw return" if raw else "expert-normalised"
     for i, (o, r) in enumerate(rows):
@@ -125,11 +126,11 @@ def aggregate_figure(recs: list[dict], raw: bool = False):
             ax.set_title(f"{o}: {REGION_LABEL[r]}", fontsize=9)
             ax.set_xlabel(f"{score} IQM" if j == 0 else f"optimality gap ({score})")
     fig.suptitle(
-        f"Aggregate over envs x settings: IQM and optimality gap of {score} scores "
-        "(95% stratified-bootstrap CIs; dashed: 0 = random, 1 = expert)",
+        f"Aggregate over envs x settings: IQM and optimality gap of {score} scores\n"
+        "95% stratified-bootstrap CIs"
+        + ("" if raw else "; dashed lines: 0 = random, 1 = expert"),
         fontsize=10,
     )
-    fig.tight_layout()
     return fig
 
 
@@ -137,7 +138,8 @@ def poi_figure(recs: list[dict]):
     """P(cRSSM > Y) with 95% CIs, a panel per (obs, region)."""
     plt = _pyplot()
     obs = [o for o in ("features", "pixels") if any(a["obs"] == o for a in recs)]
-    fig, axs = plt.subplots(len(obs), 3, figsize=(12, 1.2 + 1.8 * len(obs)))
+    size = (12, 1.2 + 1.8 * len(obs))
+    fig, axs = plt.subplots(len(obs), 3, figsize=size, layout="constrained")
     axs = np.atleast_2d(axs)
     for i, o in enumerate(obs):
         for j, r in enumerate(sc.REGIONS):
@@ -148,7 +150,6 @@ def poi_figure(recs: list[dict]):
             ax.set_title(f"{o}: {REGION_LABEL[r]}", fontsize=9)
             ax.set_xlabel("P(cRSSM > Y)")
     fig.suptitle("Probability of improvement of cRSSM over each method (95% CIs)")
-    fig.tight_layout()
     return fig
 
 
