@@ -82,6 +82,7 @@ def measure(
     q, p = cfg.block
     updates = iters // q * p
     flops = update_flops(program, runner, cfg) if flops and agents == 1 else None
+    stats = jax.devices()[0].memory_stats() or {}  # None on a CPU
     assert np.isfinite(np.asarray(m["wm/loss"])).all()
     return {
         "agents": agents,
@@ -92,6 +93,8 @@ def measure(
         "updates_per_s_total": updates * agents / dt,
         "env_steps_per_s_total": iters * cfg.env.num_envs * agents / dt,
         "update_flops": flops,
+        # Peak device memory of the process so far (programs of fewer agents ran first).
+        "peak_memory_gib": stats.get("peak_bytes_in_use", 0) / 2**30 or None,
     }
 
 

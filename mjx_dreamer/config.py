@@ -196,6 +196,26 @@ PRESETS: dict[str, dict[str, object]] = {
             # and learned faster per wall second (bench/results/learn-cartpole-*).
             bins=63,
         ),
+        # The zero-shot study on one GPU (docs/study.md): the small config's algorithm
+        # and constants at half its widths and a quarter of its latent size, so a
+        # program of 30-40 such agents costs about what one small agent costs there.
+        # Learning rates as model=cpu: it gets 12.5k updates, half the small config's.
+        "study": ModelConfig(
+            deter=256,
+            hidden=256,
+            stoch=16,
+            classes=16,
+            enc_layers=3,
+            enc_units=256,
+            dec_layers=3,
+            dec_units=256,
+            head_layers=2,
+            head_units=256,
+            cnn_depth=16,
+            model_lr=3e-4,
+            actor_lr=1e-4,
+            critic_lr=3e-4,
+        ),
     },
     "train": {
         "paper": TrainConfig(),
@@ -216,10 +236,12 @@ PRESETS: dict[str, dict[str, object]] = {
             chunk_iters=250,
             steps=12_000,
         ),
+        # B x T as the paper; train ratio 256 (12.5k updates in CartPole's 50k steps).
+        "study": TrainConfig(train_ratio=256.0),
     },
 }
 # Picking model=debug|cpu also picks the matching train preset unless train= is given.
-MODEL_TRAIN = {"debug": "debug", "cpu": "cpu"}
+MODEL_TRAIN = {"debug": "debug", "cpu": "cpu", "study": "study"}
 # Short top-level spellings for common nested keys.
 ALIASES = {"obs": "env.obs", "steps": "train.steps", "seed": "seeds"}
 
@@ -459,7 +481,7 @@ def help_text() -> str:
         "usage: python train.py [key=value ...]",
         "",
         "presets: " + "; ".join(f"{g}={'|'.join(p)}" for g, p in PRESETS.items()),
-        "  (model=debug|cpu also picks train=debug|cpu unless train= is given)",
+        "  (model=debug|cpu|study also picks that train= preset unless train= is given)",
         "aliases: " + ", ".join(f"{a} -> {b}" for a, b in ALIASES.items()),
         "",
     ]

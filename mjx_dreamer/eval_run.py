@@ -38,6 +38,12 @@ def load_run(run_dir: str):
     return cfg, env, program, runner, meta
 
 
+def method(mode: str, setting: str) -> str:
+    """The method an agent's rows score as: a hidden-context agent trained at the
+    default context only is the default-context method (same networks, same data)."""
+    return "default" if mode == "hidden" and setting == "default" else mode
+
+
 def _rows(base: dict, contexts, returns, lengths, grid_index) -> list[dict]:
     out = []
     for k, ctx in enumerate(contexts):
@@ -96,7 +102,7 @@ def evaluate_run(
         base = {
             "env": cfg.env.name,
             "obs": cfg.env.obs,
-            "mode": cfg.mode,
+            "mode": method(cfg.mode, spec.setting),
             "setting": spec.setting,
             "seed": spec.seed,
             "checkpoint_step": int(meta["env_steps"]),

@@ -1,0 +1,187 @@
+"""One Table-1 block as one command: train each mode program, evaluate it, report.
+
+A block is one (env, obs) row group of Table 1: the default-context agents, and the
+hidden, concat and cRSSM agents of every training setting (docs/study.md). Each mode is
+one vmapped program of settings x seeds agents; default and hidden share networks, so
+they share a program. A program's ``eval.jsonl`` is written as soon as it finishes, so a
+block cut short keeps what finished, and rerunning the command resumes it program by
+program (a program with a checkpoint resumes training bit-exactly).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from typing import NamedTuple
+
+from mjx_dreamer import config as C
+
+SETTINGS = "single_0,single_1,dual"
+
+
+class Program(NamedTuple):
+    """One vmapped training program of a block."""
+
+    name: str  # run dir name inside the block's out dir
+    mode: str
+    setting: str  # comma-separated settings, agents setting-major
+    seeds: int = 0  # 0 = the block's seed count
+
+
+class Block(NamedTuple):
+    env: str
+    obs: str
+    expert: str  # report normalisation: max (CartPole: 500) | measured (expert runs)
+    programs: tuple[Program, ...]
+    steps: int = 0  # env steps per agent; 0 = the paper's budget
+
+
+_MODES = (
+    Program("hidden", "hidden", "default," + SETTINGS),  # default agents ride along
+    Program("concat", "concat", SETTINGS),
+    Program("crssm", "crssm", SETTINGS),
+)
+BLOCKS = {
+    "cartpole-features": Block("cartpole", "features", "max", _MODES),
+    "cartpole-pixels": Block("cartpole", "pixels", "max", _MODES),
+    # The paper's appendix table: Walker at 100k steps, experts at the same budget.
+    "walker-features": Block(
+        "walker",
+        "features",
+        "measured",
+        (*_MODES, Program("experts", "hidden", "experts", seeds=5)),
+        steps=100_000,
+    ),
+}
+KEYS = {"block": str, "out": str, "seeds": int, "episodes": int}
+
+
+def parse(argv: list[str]) -> tuple[dict, list[str]]:
+    """Split argv into study options and train.py overrides (validated, no jax)."""
+    opts = {"block": "cartpole-features", "out": "", "seeds": 10, "episodes": 50}
+    rest = []
+    for arg in argv:
+        key, _, raw = arg.partition("=")
+        if key in KEYS:
+            opts[key] = C._coerce(key, raw, KEYS[key])
+        else:
+            rest.append(arg)
+    if opts["block"] not in BLOCKS:
+        raise C.ConfigError(f"block={opts['block']!r} is not one of {list(BLOCKS)}")
+    if not 1 <= opts["seeds"] <= len(C.SEED_LABELS):
+        raise C.ConfigError(f"seeds must be 1..{len(C.SEED_LABELS)}")
+    if opts["episodes"] < 1:
+        raise C.ConfigError("episodes must be >= 1")
+    opts["out"] = opts["out"] or os.path.join("runs", "study-" + opts["block"])
+    for p in BLOCKS[opts["block"]].programs:  # every program's config parses
+        C.parse(program_args(opts, p, rest))
+    return opts, rest
+
+
+def program_args(opts: dict, p: Program, overrides: list[str]) -> list[str]:
+    """train.py arguments of one program of the block."""
+    b = BLOCKS[opts["block"]]
+    seeds = C.SEED_LABELS[: p.seeds or opts["seeds"]]
+    args = [
+        f"env={b.env}",
+        f"obs={b.obs}",
+        "model=study",
+        f"mode={p.mode}",
+        f"setting={p.setting}",
+        "seeds=" + ",".join(map(str, seeds)),
+        "progress=false",
+        f"run_dir={os.path.join(opts['out'], p.name)}",
+    ]
+    if b.steps:
+        args.append(f"steps={b.steps}")
+    return args + overrides
+
+
+def convergence(run_dir: str, target: float) -> list[dict]:
+    """Per agent: first env step whose chunk return >= target, last and best return."""
+    rows = [json.loads(x) for x in open(os.path.join(run_dir, "metrics.jsonl"))]
+    rows = [r for r in rows if r.get("phase") == "train"]
+    cfg = C.from_dict(json.load(open(os.path.join(run_dir, "config.json"))))
+    out, i = [], 0
+    for setting in cfg.setting:
+        for seed in cfg.seeds:
+            rets = [(r["env_steps"], r["per_agent"]["env/return"][i]) for r in rows]
+            rets = [(s, v) for s, v in rets if v is not None]
+            hit = next((s for s, v in rets if v >= target), None)
+            out.append(
+                {
+                    "setting": setting,
+                    "seed": seed,
+                    "reached_at": hit,
+                    "last": rets[-1][1] if rets else None,
+                    "best": max((v for _, v in rets), default=None),
+                }
+            )
+            i += 1
+    return out
+
+
+def run(opts: dict, overrides: list[str]) -> dict:
+    """Train, evaluate (writing eval.jsonl per program) and report one block."""
+    from mjx_dreamer import eval_run, report, trainer
+
+    out, b = opts["out"], BLOCKS[opts["block"]]
+    os.makedirs(out, exist_ok=True)
+    log_path = os.path.join(out, "study.json")
+    log = json.load(open(log_path)) if os.path.exists(log_path) else {"programs": {}}
+    log.update(block=opts["block"], seeds=opts["seeds"], overrides=overrides)
+    log.setdefault("devices", []).append(_device())
+    dirs = []
+    for i, p in enumerate(b.programs):
+        d = os.path.join(out, p.name)
+        dirs.append(d)
+        if os.path.exists(os.path.join(d, eval_run.EVAL_FILE)):
+            print(f"[study] {p.name}: evaluated already, skipped", flush=True)
+            continue
+        resume = os.path.exists(os.path.join(d, "checkpoint.msgpack"))
+        argv = [f"resume={d}"] if resume else program_args(opts, p, overrides)
+        print(f"[study] {p.name}: {'resume' if resume else 'train'} {' '.join(argv)}")
+        t0 = time.time()
+        trainer.train(trainer.resolve(argv))
+        t1 = time.time()
+        # Random baselines once per block: the first program's rows serve every one.
+        info = eval_run.evaluate_run(d, opts["episodes"], random_baseline=i == 0)
+        rec = log["programs"].setdefault(p.name, {})
+        rec.update(
+            args=argv,
+            train_seconds=rec.get("train_seconds", 0.0) + t1 - t0,
+            eval_seconds=time.time() - t1,
+            agents=info["agents"],
+            convergence=convergence(d, 475.0 if b.env == "cartpole" else 0.0),
+        )
+        _write_json(log_path, log)
+        print(f"[study] {p.name}: {t1 - t0:.0f} s train, {time.time() - t1:.0f} s eval")
+    report.main([*dirs, f"expert={b.expert}", f"out={os.path.join(out, 'report')}"])
+    return log
+
+
+def _device() -> dict:
+    """Where this (part of the) block ran: card, commit, start time."""
+    import subprocess
+
+    import jax
+
+    # A copied tree without .git (a GPU host) passes its commit in GIT_COMMIT.
+    git = ["git", "rev-parse", "HEAD"]
+    commit = (
+        os.environ.get("GIT_COMMIT")
+        or subprocess.run(git, capture_output=True, text=True).stdout.strip()
+    )
+    return {
+        "device": jax.devices()[0].device_kind,
+        "count": jax.device_count(),
+        "commit": commit or "unknown",
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    }
+
+
+def _write_json(path: str, obj) -> None:
+    from mjx_dreamer import io
+
+    io.atomic_write(path, (json.dumps(obj, indent=1) + "\n").encode())

@@ -1,0 +1,41 @@
+"""Run one Table-1 block (train, evaluate, report): ``python study.py block=cartpole-features``.
+
+python study.py [block=cartpole-features|cartpole-pixels|walker-features] [out=runs/study-<block>]
+                [seeds=10] [episodes=50] [train.py overrides, e.g. model.compute_dtype=bfloat16]
+
+Trains every mode program of the block with the model=study preset (docs/study.md), writes
+each program's eval.jsonl as soon as it finishes, then <out>/report. Rerun the same command
+to resume a block that was cut short.
+"""
+
+from __future__ import annotations
+
+import sys
+
+
+def main(argv: list[str]) -> int:
+    if any(a in ("-h", "--help", "help") for a in argv):
+        print(__doc__)
+        return 0
+    from mjx_dreamer import config as C
+    from mjx_dreamer import study
+
+    try:
+        opts, rest = study.parse(argv)
+    except C.ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    from mjx_dreamer import io, sharding
+
+    sharding.setup()  # before jax starts: a CPU device per core
+    io.enable_compile_cache()
+    try:
+        study.run(opts, rest)
+    except (io.CheckpointError, C.ConfigError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
