@@ -4,7 +4,7 @@
 
 Counts one paper-config update's FLOPs (XLA cost analysis on the CPU backend, which
 multiplies scan bodies by their trip counts) for CartPole / Walker x features / pixels,
-multiplies by the grid's updates (benchmark.md 1: 10 configs x 10 seeds per task and
+multiplies by the grid's updates (the paper's grid: 10 configs x 10 seeds per task and
 modality, 21 x 5 featurized experts per task; train ratio 512 on 16 x 64 windows, so
 0.5 updates per env step) and divides by (a) the measured updates/s of the largest
 agent batch in --measured, scaled by each cell's FLOPs against the measured cell's, and

@@ -30,11 +30,11 @@ class ContextSpace:
     strict: tuple[bool, ...]  # True: value must be > lower; False: >= lower
     train_lo: tuple[float, ...]
     train_hi: tuple[float, ...]
-    interp_single: tuple[tuple[float, ...], ...]  # per dim (benchmark.md 8.1)
+    interp_single: tuple[tuple[float, ...], ...]  # per dim (docs/method.md 10.2)
     extrap_single: tuple[tuple[float, ...], ...]
     interp_double: tuple[tuple[float, ...], ...]
     extrap_double: tuple[tuple[float, ...], ...]
-    experts: tuple[tuple[float, ...], ...]  # 21 expert contexts (benchmark.md 9.2)
+    experts: tuple[tuple[float, ...], ...]  # 21 expert contexts (docs/method.md 10.5)
 
     @property
     def dim(self) -> int:
@@ -121,7 +121,7 @@ class ContextSpace:
     def sample_train(
         self, key: Array, setting: str, n: int = 100, specific: Any = None
     ) -> Array:
-        """Seeded training contexts [n, C] for a setting (benchmark.md section 5)."""
+        """Seeded training contexts [n, C] for a setting (docs/method.md 10.1)."""
         default = jnp.asarray(self.defaults, jnp.float32)
         base = jnp.broadcast_to(default, (n, self.dim))
         if setting == "default":

@@ -1,8 +1,8 @@
 """Contextual CartPole: a physically consistent MJX model and CARL's analytic step.
 
 Context = (gravity g, pole half-length L). ``dynamics="mjx"`` is the MuJoCo model of
-benchmark.md 2.3 (semi-implicit Euler, consistent m_p*L); ``dynamics="carl"`` is
-gym/CARL's explicit-Euler step with the frozen ``polemass_length`` quirk (2.1, 2.2).
+docs/method.md 9.1 (semi-implicit Euler, consistent m_p*L); ``dynamics="carl"`` is
+gym/CARL's explicit-Euler step with the frozen ``polemass_length`` quirk (same section).
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ CONTEXTS = ContextSpace(
     ),
 )
 
-# gym CartPole-v1 constants (benchmark.md 2.1).
+# gym CartPole-v1 constants (docs/method.md 9.1).
 TAU = 0.02
 FORCE_MAG = 10.0
 MASS_CART = 1.0
@@ -66,7 +66,7 @@ def _rod_inertia(length: Array) -> Array:
 
 _I0 = MASS_POLE * (2 * _L0) ** 2 / 12.0
 
-# Written from the table of benchmark.md 2.3. The pole's explicit <inertial> means
+# Written from gym's constants (docs/method.md 9.1). The pole's explicit <inertial> means
 # its capsule contributes no mass (inertiafromgeom="auto"); contype/conaffinity 0
 # keep it out of collision as well, although contacts are disabled anyway.
 XML = f"""

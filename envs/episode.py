@@ -51,7 +51,7 @@ def make_env(
 
     def _next_episode(state: EnvState) -> EnvState:
         # Walk the pool in a shuffled order and reshuffle after each full pass
-        # (the authors' per-worker round robin, benchmark.md section 5).
+        # (the authors' per-worker round robin, docs/method.md 9.3).
         k_order, k_phys, key = jax.random.split(state.key, 3)
         pool_size = state.ctx_pool.shape[0]
         wrap = state.ctx_ptr >= pool_size

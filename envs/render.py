@@ -2,10 +2,10 @@
 
 Every shape is evaluated per pixel by broadcasting the pixel grid against the shapes
 (walker: [K, 1, 1] x [1, 64, 64]) with elementwise ops only: on the CPU a
-matrix-product formulation was ~10x slower because XLA did not fuse it (platform.md,
-Rendering). Coverage is the exact 1-D box-filter overlap along each shape axis, so thin
+matrix-product formulation was ~10x slower because XLA did not fuse it (measured on a
+2-core CPU). Coverage is the exact 1-D box-filter overlap along each shape axis, so thin
 (~1 px) features still show as partial colour, as with the authors' PIL bilinear resize
-(benchmark.md 7).
+(docs/method.md 9.4).
 
 Coordinates: continuous pixel coords (u, v) = (column, row); pixel (r, c) has centre
 (c + 0.5, r + 0.5); v grows downward.

@@ -1,7 +1,7 @@
 """Contextual planar Walker (dm_control walker-walk) on MJX; contexts: gravity, strength.
 
-The MJCF is written from the model tables of benchmark.md 3.1. Semantics follow
-dm_control / CARL (benchmark.md 3.2-3.6). Deviations: Playground's MJX speed options
+The MJCF is written from dm_control's walker.xml. Semantics follow dm_control / CARL
+(docs/method.md 9.2). Deviations: Playground's MJX speed options
 (Newton 2 iterations / 5 line-search steps instead of 100 / 50, eulerdamp off) and
 float32. Observations and rewards are taken after re-syncing kinematics as
 dm_control's legacy step does (see ``_sync``).

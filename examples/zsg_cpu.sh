@@ -6,7 +6,7 @@
 #   bash examples/zsg_cpu.sh [out_dir] [train.py overrides ...]
 # Defaults: the model=cpu preset at its default budget. EXPERTS=max (default) trains no
 # experts and normalises by CartPole's maximum return, 500, which the paper's experts
-# reach in every expert context (benchmark.md 12); EXPERTS=trained trains one seed per
+# reach in every expert context (docs/method.md 10.5); EXPERTS=trained trains one seed per
 # expert context instead (about 50 more minutes on 2 cores). About 1.5 h on 2 cores with
 # EXPERTS=max; pass e.g. steps=8000 for a shorter study. SETTINGS (default
 # single_0,single_1) and SEEDS (default 0,42,1337,13,71) pick the settings and seeds.

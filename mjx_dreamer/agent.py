@@ -1,7 +1,7 @@
 """The DreamerV3 / cRSSM agent: state pytree and a record of pure init/act/update functions.
 
 One ``update`` = world-model step -> imagine from sg(post) with the updated world model ->
-actor step -> critic step on the same trajectory -> slow-critic EMA (method.md 11).
+actor step -> critic step on the same trajectory -> slow-critic EMA (docs/method.md 6.1).
 Everything is vmappable over a leading agent axis: cfg and sizes are closure constants.
 """
 

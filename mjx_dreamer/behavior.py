@@ -1,6 +1,6 @@
 """Actor-critic in imagination: actor, twohot critic, lambda-returns, return normalisation.
 
-Follows method.md section 6 (DreamerV3-2023 ``ImagActorCritic`` + ``VFunction``).
+Follows docs/method.md 5 (DreamerV3-2023 ``ImagActorCritic`` + ``VFunction``).
 """
 
 from __future__ import annotations

@@ -156,7 +156,7 @@ PRESETS: dict[str, dict[str, object]] = {
     },
     "model": {
         "small": ModelConfig(),
-        # method.md section 15: every code path, tiny sizes, seconds on a CPU.
+        # docs/method.md 11: every code path, tiny sizes, seconds on a CPU.
         "debug": ModelConfig(
             deter=64,
             hidden=64,

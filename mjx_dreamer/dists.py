@@ -1,6 +1,6 @@
 """Distributions as pure functions: unimix one-hot, twohot, symlog-MSE, Bernoulli, actor.
 
-Everything here computes in float32 (method.md 4.5-4.7, 6.5).
+Everything here computes in float32 (docs/method.md 3.2-3.4, 5.4).
 """
 
 from __future__ import annotations

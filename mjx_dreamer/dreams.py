@@ -1,4 +1,4 @@
-"""Dreams of many worlds (paper Fig. 5, method.md 12.3): imagine, render and measure.
+"""Dreams of many worlds (paper Fig. 5, docs/method.md 8.3): imagine, render and measure.
 
 Episodes run with the trained policy in their factual context; the posterior runs over
 the first ``post_steps`` rows, then the prior rolls open-loop with the recorded actions.

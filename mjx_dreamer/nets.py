@@ -1,7 +1,7 @@
 """Network building blocks: Dense-LN-SiLU MLPs, conv encoder, image decoder, init helpers.
 
 Every hidden layer is matmul -> LayerNorm (eps 1e-3, f32) -> SiLU with no bias before the
-norm; output layers are affine with a uniform ``outscale`` init (method.md 4.1-4.3).
+norm; output layers are affine with a uniform ``outscale`` init (docs/method.md 3.1).
 ``dtype`` is the compute dtype of matmuls/convs; params, LayerNorm and outputs stay f32.
 """
 
@@ -37,7 +37,7 @@ def _fans(shape: Sequence[int]) -> tuple[float, float]:
 
 
 def hidden_init(fan_avg: float | None = None):
-    """Truncated normal (+-2 sigma) with variance 1/fan_avg (method.md 4.3)."""
+    """Truncated normal (+-2 sigma) with variance 1/fan_avg (docs/method.md 3.1)."""
 
     def init(key, shape, dtype=jnp.float32):
         fan = fan_avg if fan_avg is not None else sum(_fans(shape)) / 2
@@ -159,7 +159,7 @@ class Upsample(nn.Module):
     2x2 VALID conv on the 1-padded input with 4 x C outputs (one group per phase)
     spans exactly the same function class with the same parameter count (16 Cin Cout).
     The init uses the transposed conv's fan (k = 4). Flax's ConvTranspose backward is
-    about 10x slower on the CPU (platform.md), which is why it is not used.
+    about 10x slower on the CPU (measured on 2 cores), which is why it is not used.
     """
 
     features: int

@@ -1,11 +1,11 @@
-"""Paper-style report from eval.jsonl files: Table 1, Fig. 2/3 plots, POI (benchmark.md 8-12).
+"""Paper-style report from eval.jsonl files: Table 1, Fig. 2/3 plots, POI (docs/method.md 10).
 
 python -m mjx_dreamer.report <eval.jsonl | run dir ...> out=<dir> [reps=2000 seed=0
     tie=first|last drop_seed=none|8 policy=sampled|deterministic expert=measured|max]
 
 expert=max scores against the env's maximum return (its episode length: CartPole 500,
 Walker 1000) at every expert context instead of trained experts; the paper's CartPole
-experts reach 500 in every expert context (benchmark.md 12), so for CartPole this is
+experts reach 500 in every expert context (docs/method.md 10.5), so for CartPole this is
 the paper's normalisation without training 21 experts. Random baselines stay measured.
 """
 
@@ -30,7 +30,7 @@ REGION_LABEL = {
     "E": "Extrapolation",
     "I+E": "Inter+Extrapolation",
 }
-# Paper Table 1 (benchmark.md 12.1): per row CP-feat, CP-pix, W-feat, W-pix x (I, E, I+E).
+# The paper's Table 1: per row CP-feat, CP-pix, W-feat, W-pix x (I, E, I+E).
 _PAPER = """
 single_0 default 1 1 - 1 .938 - .903 .561 - .940 .546 -
 single_0 hidden 1 1 - 1 .995 - .967 .764 - .945 .708 -
@@ -108,7 +108,7 @@ def _experts(
         ex = [r for r in mine if r.get("setting") == "specific"]
         ex = [r for r in ex if r.get("policy", "sampled") == policy]
         ex = [r for r in ex if r.get("obs") == "features"] or ex
-    # Random rows come with every run: use the expert seeds (9.1: 5 seeds), features.
+    # Random rows come with every run: use the 5 expert seeds (docs/method.md 10.5), features.
     rnd = [r for r in mine if r.get("policy") == "random"]
     rnd = [r for r in rnd if r.get("obs") == "features"] or rnd
     rnd = [r for r in rnd if r["seed"] in {e["seed"] for e in ex}] or rnd
@@ -256,7 +256,7 @@ def _write_tables(out_dir: str, out: dict, comps: dict) -> None:
         "",
         f"IQM of {kind}. CI: {meta['ci']}, {meta['reps']} replicates, bootstrap "
         f"seed {meta['seed']} per cell. Policy `{meta['policy']}`; nearest-expert "
-        f"ties -> `{meta['tie']}` expert in the fixed benchmark.md 9.2 order. "
+        f"ties -> `{meta['tie']}` expert in the fixed order of docs/method.md 10.5. "
         f"Aggregate drop_seed_index: {meta['drop_seed_index']} (authors' like-for-like "
         "quirk when set). `*` = best IQM in the column within a setting. "
         f"{meta['rows']} rows from {len(meta['files'])} files.",

@@ -1,6 +1,6 @@
 """RSSM (LN-GRU + 32x32 categorical latents), its scan drivers and the context-mode helpers.
 
-All the difference between the four context modes (method.md 12.1) on the agent side is
+All the difference between the four context modes (docs/method.md 8.1) on the agent side is
 in the four helpers directly below; ``default`` behaves as ``hidden`` for the networks.
 """
 
@@ -73,7 +73,7 @@ def decoder_targets(
 
 
 class RSSM(nn.Module):
-    """Recurrent state-space model (method.md 5.2); sampling keys are explicit args."""
+    """Recurrent state-space model (docs/method.md 4.2); sampling keys are explicit args."""
 
     deter: int
     hidden: int

@@ -1,4 +1,4 @@
-"""Expert-normalised scores, IQM, stratified-bootstrap CIs and POI (benchmark.md 8-10).
+"""Expert-normalised scores, IQM, stratified-bootstrap CIs and POI (docs/method.md 10).
 
 Pure numpy on host plus thin wrappers around rliable. Contexts are matched by value
 after rounding to 6 significant digits (``snap``), so float32 round trips (7.3499999
@@ -24,7 +24,7 @@ from rliable import metrics
 METHODS = ("default", "hidden", "concat", "crssm")
 COMPARISONS = ("single_0", "single_1", "dual")
 REGIONS = ("I", "E", "I+E")
-SEED_ORDER = (0, 42, 1337, 13, 71, 1994, 1997, 908, 2102, 3)  # benchmark.md 11
+SEED_ORDER = (0, 42, 1337, 13, 71, 1994, 1997, 908, 2102, 3)  # docs/method.md 10.7
 TIE_TOL = 1e-9  # distances within this of the minimum count as an exact tie
 
 
@@ -36,7 +36,7 @@ def snap(contexts: Any) -> np.ndarray:
 
 
 def seed_sort(seeds) -> list[int]:
-    """Seed labels in benchmark.md 11 order, unknown labels after them (ascending)."""
+    """Seed labels in docs/method.md 10.7 order, unknown labels after them (ascending)."""
     rank = {s: i for i, s in enumerate(SEED_ORDER)}
     return sorted(set(seeds), key=lambda s: (rank.get(s, len(rank)), s))
 
@@ -59,7 +59,7 @@ def _best_mean(rows: list[dict]) -> float:
 def expert_table(
     space, expert_rows: list[dict], random_rows: list[dict], missing_random: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Expert keys [X, C] (9.2 order, deduped, only those with runs), expert/random returns [X]."""
+    """Expert keys [X, C] (docs/method.md 10.5 order, deduped, with runs), expert/random [X]."""
     by_ctx_e, by_ctx_r = defaultdict(list), defaultdict(list)
     for r in expert_rows:
         by_ctx_e[tuple(snap(r["context"]))].append(r)
@@ -85,7 +85,7 @@ def expert_table(
 def nearest_expert(
     contexts: np.ndarray, keys: np.ndarray, tie: str = "first", tol: float = TIE_TOL
 ) -> tuple[np.ndarray, list[tuple[int, ...]]]:
-    """Nearest expert idx [K] in min-max space of `contexts` [K, C] (9.3), tied candidates per k."""
+    """Nearest expert idx [K] in min-max space of `contexts` [K, C], ties per k (docs/method.md 10.5)."""
     c, k = snap(contexts), snap(keys)
     lo, den = c.min(0), c.max(0) - c.min(0) + 1e-6
     d = np.sqrt(((((c - lo) / den)[:, None, :] - ((k - lo) / den)[None]) ** 2).sum(-1))
@@ -159,7 +159,7 @@ def score_matrix(
     tie: str = "first",
     policy: str = "sampled",
 ) -> Comparison | None:
-    """Score one (setting, method) from eval rows of one env/obs (8.3, 9.3); None if no rows."""
+    """Score one (setting, method) from eval rows of one env/obs (docs/method.md 10.3, 10.5); None if none."""
     sel = agent_rows(rows, setting, method, policy)
     if not sel:
         return None
@@ -312,7 +312,7 @@ def aggregate_matrix(
 ) -> np.ndarray:
     """Concatenate [S_i, K_i] blocks along tasks (paper Fig. 3) -> [min S, sum K].
 
-    drop_seed_index (authors' like-for-like quirk, benchmark.md 10): delete that run
+    drop_seed_index (authors' like-for-like quirk, docs/method.md 10.6): delete that run
     from every block of exactly 10 runs first. Blocks are then cut to the fewest runs.
     """
     blocks = [np.asarray(b, np.float64) for b in blocks if np.size(b)]

@@ -61,7 +61,7 @@ def agent_specs(cfg: Config, space) -> list[AgentSpec]:
     specs = []
     for setting in cfg.setting:
         for seed in cfg.seeds:
-            if setting == "experts":  # benchmark.md 9.2: 20 unique expert contexts
+            if setting == "experts":  # docs/method.md 10.5: 20 unique expert contexts
                 unique = list(
                     dict.fromkeys(tuple(float(v) for v in c) for c in space.experts)
                 )
@@ -173,7 +173,7 @@ def make_program(cfg: Config, env: Env) -> Program:
 
     def block(runner: Runner, _) -> tuple[Runner, dict]:
         # A static block of q env iterations and p updates keeps train_ratio exact
-        # without a per-iteration lax.cond (architecture.md section 7).
+        # without a per-iteration lax.cond (docs/method.md 7.3).
         runner, ep = jax.lax.scan(
             lambda r, _: env_iteration(r, False), runner, None, iters_per_block
         )

@@ -45,7 +45,7 @@ class Encoder(nn.Module):
         parts = []
         if image is not None:
             parts.append(ConvEncoder(self.depth, self.dtype)(image))
-        if vec is not None:  # the only symlog of inputs in the agent (method.md 12.1)
+        if vec is not None:  # the agent's only input symlog (docs/method.md 8.1)
             parts.append(MLP(self.layers, self.units, self.dtype)(symlog(vec)))
         return jnp.concatenate(parts, -1).astype(jnp.float32)
 
@@ -196,7 +196,7 @@ def make_world_model(
         chex.assert_shape([batch.context], (B, T, C))
         chex.assert_shape([batch.reward, batch.is_terminal], (B, T))
         emb = embed(params, batch.obs, batch.image, batch.context)
-        # WM step t consumes a_{t-1}: shift right, zero in front (method.md 2).
+        # WM step t consumes a_{t-1}: shift right, zero in front (docs/method.md 2).
         prev_action = jnp.concatenate(
             [jnp.zeros_like(batch.action[:, :1]), batch.action[:, :-1]], 1
         )

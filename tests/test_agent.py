@@ -331,7 +331,7 @@ def test_vmapped_update_matches_separate():
 
 
 def test_bfloat16_compute_keeps_float32_params_and_the_same_losses():
-    # method.md 8: bf16 compute, f32 params; the GPU preset runs this way.
+    # docs/method.md 6.3: bf16 compute, f32 params; the GPU preset runs this way.
     cfg, agent, _, _ = build("crssm", "continuous")
     cfg16 = parse(["model=debug", "mode=crssm", "model.compute_dtype=bfloat16"])
     agent16 = make_agent(cfg16, *SIZES["continuous"], False, False, C)

@@ -155,7 +155,7 @@ def test_mjx_qacc_equals_consistent_analytic_cartpole():
             jnp.float32(ctrl),
         )
     )
-    # benchmark.md 2.1 with a rigid rod: m_p*l = 0.1 * L, M = 1.1.
+    # gym's CartPole (docs/method.md 9.1) with a rigid rod: m_p*l = 0.1 * L, M = 1.1.
     th, th_dot = states[:, 2], states[:, 3]
     pml, big_m, force = 0.1 * length, 1.1, 10.0 * ctrl
     temp = (force + pml * th_dot**2 * np.sin(th)) / big_m

@@ -1,4 +1,4 @@
-"""Scoring protocol (benchmark.md 8-10) on hand-worked examples; numpy + rliable only."""
+"""Scoring protocol (docs/method.md 10) on hand-worked examples; numpy + rliable only."""
 
 import numpy as np
 import pytest
@@ -14,7 +14,7 @@ pytestmark = pytest.mark.filterwarnings("ignore:random_state:FutureWarning")
 
 G_SI = (0.98, 1.715, 2.45, 3.185, 3.92, 15.68, 16.66, 17.64, 18.62, 19.6)
 G_DE = (0.98, 2.45, 3.92, 15.68, 17.64, 19.6)
-# Spaces rebuilt from benchmark.md 4, 8.1 and 9.2 (independent of envs/*.py).
+# Spaces rebuilt from docs/method.md 8.2, 10.2, 10.5 (independent of envs/*.py).
 SPACES = {
     "cartpole": ContextSpace(
         names=("gravity", "length"),
@@ -60,7 +60,7 @@ SPACES = {
         ),
     ),
 }
-COUNTS = {  # benchmark.md 8.3: (I, E, I+E) per setting
+COUNTS = {  # docs/method.md 10.3: (I, E, I+E) per setting
     "cartpole": {"single_0": (5, 10, 0), "single_1": (4, 10, 0), "dual": (10, 36, 38)},
     "walker": {"single_0": (5, 10, 0), "single_1": (5, 9, 0), "dual": (13, 30, 41)},
 }
@@ -147,7 +147,7 @@ def test_nearest_expert_midpoint_ties_first_in_list():
     assert near[12.25] == (9.8, 0.5) and near_last[12.25] == (14.7, 0.5)
     assert near[1.715] == (0.98, 0.5) and near_last[1.715] == (2.45, 0.5)
     tied = {float(c[0]) for c, k in zip(ctx, cand, strict=True) if len(k) > 1}
-    assert tied == {1.715, 3.185, 7.35, 12.25, 16.66, 18.62}  # benchmark.md 9.3
+    assert tied == {1.715, 3.185, 7.35, 12.25, 16.66, 18.62}  # docs/method.md 10.5
     # float32 round trip of the contexts must not break the ties.
     idx32, _ = sc.nearest_expert(np.float32(ctx), np.float32(keys))
     assert np.array_equal(idx32, idx)
