@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
-# One device call: install the carried wheels, then run the named steps, writing to $OUT.
-# usage: bash bench/gpu_session.sh <commit> step [step ...]   (wheels: bash bench/wheels.sh; carry .whl)
+# On a GPU host without network access: install the wheels in .whl/, then run the named
+# steps, writing to $OUT.
+# usage: bash bench/gpu_session.sh <commit> step [step ...]   (wheels: bash bench/wheels.sh, copied along in .whl/)
 #   steps: envs train trainbf16 profile trainw eval cartpole:<secs>
 #          ab:<suffix>:<override+override...>  (1 and 40 agents, 2 timed chunks, no FLOP count)
-#          old:<suffix>:<override+...>  (the same, from the older tree carried in .old/)
+#          old:<suffix>:<override+...>  (the same, from an older tree copied into .old/)
 #          trace:<agents>:<override+...>  (device kernel time of one update, by kernel)
 #          bgcart:<override+...>  (start the paper-config hidden CartPole run, 2 seeds, in
-#                                  the background: it outlives this call on a warm machine)
+#                                  the background: it outlives this script on the host)
 #          bgwalker:<override+...>  (the same for the paper-config Walker check, 1 seed)
 #          watch:<secs>[:<target>]  (wait for that run to end, until this script has run secs,
 #                                   or until every seed's chunk return has reached target; copy its metrics)
@@ -50,7 +51,7 @@ for step in "$@"; do
     watch:*) IFS=: read -r _ end target <<<"$step"
       while kill -0 "$(cat $bg.pid)" 2>/dev/null && [ $SECONDS -lt "$end" ]; do
         [ -n "$target" ] && python3 bench/hit.py $bg/metrics.jsonl "$target" && break
-        # Copied as it grows: a call cut short by the device budget still brings it back.
+        # Copied as it grows: if the host's time runs out, $OUT still holds the metrics so far.
         cp $bg/metrics.jsonl "$OUT/bg-metrics.jsonl" 2>/dev/null; sleep 5; done
       kill -0 "$(cat $bg.pid)" 2>/dev/null && echo "still running" || echo "run ended"
       tail -3 $bg.log; cp $bg/metrics.jsonl "$OUT/bg-metrics.jsonl"; cp $bg.log "$OUT/" ;;

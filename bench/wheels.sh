@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Download the Python 3.12 wheels a GPU device call carries in .whl/ (its image has JAX, flax,
+# Download into .whl/ the Python 3.12 wheels an offline GPU host needs (its image has JAX, flax,
 # optax, chex, numpy, scipy, etils, absl-py, protobuf; not MuJoCo or tensorboardX).
-# usage: bash bench/wheels.sh   (then carry [".whl"] and run bench/gpu_session.sh)
+# usage: bash bench/wheels.sh   (then copy .whl/ with the checkout and run bench/gpu_session.sh)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 grep -qx '/.whl/' .git/info/exclude 2>/dev/null || { mkdir -p .git/info; echo /.whl/ >>.git/info/exclude; }
