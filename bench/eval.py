@@ -67,9 +67,7 @@ def main() -> None:
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args()
     cfg = C.parse([f"env={args.env}", *args.overrides])
-    env = envs.make(
-        cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal
-    )
+    env = envs.from_config(cfg.env)
     dev = jax.devices()[0]
     rows = [
         measure(cfg, env, int(g), args.episodes, args.steps or None)

@@ -37,7 +37,7 @@ def paper_update_flops(env_name: str, obs: str) -> float:
     """XLA's FLOPs of one paper-config update of one agent (abstract shapes, CPU)."""
     cfg = C.parse([f"env={env_name}", f"env.obs={obs}", "mode=crssm"])
     cfg = dataclasses.replace(cfg, seeds=(0,), progress=False, devices=1)
-    env = envs.make(cfg.env.name, cfg.env.obs, cfg.env.dynamics)
+    env = envs.from_config(cfg.env)
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
     return update_flops(program, jax.eval_shape(program.init, keys, pools), cfg)

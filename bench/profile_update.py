@@ -56,7 +56,7 @@ class Prefilled(NamedTuple):
 def prefilled(base: C.Config, agents: int) -> Prefilled:
     """`agents` vmapped agents with a prefilled replay and one sampled batch each."""
     cfg = dataclasses.replace(base, seeds=tuple(range(agents)), progress=False)
-    env = envs.make(cfg.env.name, cfg.env.obs, cfg.env.dynamics)
+    env = envs.from_config(cfg.env)
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
     runner = program.prefill(program.init(keys, pools))[0]

@@ -63,9 +63,7 @@ def measure(
     cfg = dataclasses.replace(
         base, seeds=tuple(range(agents)), progress=False, devices=devices
     )
-    env = envs.make(
-        cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal
-    )
+    env = envs.from_config(cfg.env)
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
     runner = program.prefill(program.init(keys, pools))[0]

@@ -13,8 +13,8 @@ with _contextlib.redirect_stdout(_io.StringIO()):
 NAMES = ("cartpole", "walker")
 
 
-def make_physics(name: str, dynamics: str = "mjx"):
-    """Physics record of a named env (cartpole takes dynamics=mjx|carl)."""
+def make_physics(name: str, dynamics: str = "mjx", solver: str = "fast"):
+    """Physics record of a named env (cartpole: dynamics=mjx|carl; walker: solver)."""
     if name == "cartpole":
         from envs import cartpole
 
@@ -22,7 +22,7 @@ def make_physics(name: str, dynamics: str = "mjx"):
     if name == "walker":
         from envs import walker
 
-        return walker.make_physics()
+        return walker.make_physics(solver)
     raise ValueError(f"unknown env {name!r}; choose from {NAMES}")
 
 
@@ -31,6 +31,7 @@ def make(
     obs: str = "features",
     dynamics: str = "mjx",
     time_limit_terminal: bool = True,
+    solver: str = "fast",
 ):
     """Episodic Env record for `name` with observations `obs` (features|pixels)."""
     from envs.episode import make_env
@@ -38,10 +39,16 @@ def make(
     if obs not in ("features", "pixels"):
         raise ValueError(f"obs must be features|pixels, got {obs!r}")
     return make_env(
-        make_physics(name, dynamics),
+        make_physics(name, dynamics, solver),
         pixels=obs == "pixels",
         time_limit_terminal=time_limit_terminal,
     )
+
+
+def from_config(env_cfg):
+    """The Env record that an EnvConfig names."""
+    c = env_cfg
+    return make(c.name, c.obs, c.dynamics, c.time_limit_terminal, c.solver)
 
 
 def _module(name: str):

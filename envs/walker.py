@@ -69,17 +69,20 @@ DEFAULT_GEAR = (100.0, 50.0, 20.0, 100.0, 50.0, 20.0)
 # episodes, random policy 31.7+-0.4 vs 31.8+-0.4, a fixed sine policy 60.5+-3.0 vs
 # 53.8+-3.1; random policy over 20 episodes at (2.45, 1.8) 153+-9 vs 147+-13 and at
 # (17.64, 0.3) 26.6+-1.7 vs 26.0+-1.3. No difference beyond noise.
-SOLVER_ITERATIONS = 2
-SOLVER_LS_ITERATIONS = 5
+# env.solver: (Newton iterations, line-search iterations, eulerdamp). "fast" is MuJoCo
+# Playground's MJX tuning; "dm_control" is the fewest iterations that reproduce
+# dm_control's 100 / 50 stepping to float32 level (eulerdamp on), at a cost per step
+# measured in docs/benchmarks.md.
+SOLVERS = {"fast": (2, 5, False), "dm_control": (10, 20, True)}
 
 # Angles in degrees (MJCF default). Walker geoms have conaffinity 0 and the floor 1,
 # so only the 7 walker-floor pairs can collide (no self-collisions).
-_XML = f"""
+_XML = """
 <mujoco model="walker">
   <compiler angle="degree" inertiafromgeom="true"/>
   <option timestep="0.0025" integrator="Euler" cone="pyramidal" solver="Newton"
-          iterations="{SOLVER_ITERATIONS}" ls_iterations="{SOLVER_LS_ITERATIONS}">
-    <flag eulerdamp="disable"/>
+          iterations="{iterations}" ls_iterations="{ls_iterations}">
+    <flag eulerdamp="{eulerdamp}"/>
   </option>
   <default>
     <joint damping="0.1" armature="0.01" stiffness="0" limited="true"
@@ -149,9 +152,15 @@ _LIMITED_JOINTS = slice(3, 9)  # the six leg hinges; rootz/rootx/rooty are unlim
 _CAPSULES = slice(1, 8)  # geom ids of the 7 walker capsules (0 is the floor)
 
 
-def make_mj_model(context=None) -> mujoco.MjModel:
+def make_mj_model(context=None, solver: str = "fast") -> mujoco.MjModel:
     """C MuJoCo model with a physical context [2] (default context if None) applied."""
-    m = mujoco.MjModel.from_xml_string(_XML)
+    if solver not in SOLVERS:
+        raise ValueError(f"env.solver={solver!r} is not one of {list(SOLVERS)}")
+    it, ls, damp = SOLVERS[solver]
+    xml = _XML.format(
+        iterations=it, ls_iterations=ls, eulerdamp="enable" if damp else "disable"
+    )
+    m = mujoco.MjModel.from_xml_string(xml)
     if context is not None:
         g, s = CONTEXTS.validate(context).astype(np.float64)
         m.opt.gravity[:] = (0.0, 0.0, -g)
@@ -244,9 +253,9 @@ def capsule_segments(data: mjx.Data, half_lengths: Array) -> tuple[Array, Array]
     return a[:, (0, 2)], b[:, (0, 2)]
 
 
-def make_physics() -> Physics:
+def make_physics(solver: str = "fast") -> Physics:
     """Physics record of the contextual Walker (obs [24], action [6] in [-1, 1])."""
-    mj_model = make_mj_model()
+    mj_model = make_mj_model(solver=solver)
     model = mjx.put_model(mj_model, impl="jax", device=local_device())
     data0 = mjx.make_data(model, impl="jax", device=local_device())
     lo = jnp.asarray(mj_model.jnt_range[_LIMITED_JOINTS, 0], jnp.float32)

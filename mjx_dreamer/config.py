@@ -29,6 +29,9 @@ class EnvConfig:
     dynamics: Literal["mjx", "carl"] = (
         "mjx"  # cartpole only: carl = CARL's analytic step
     )
+    # walker only: fast = 2 Newton / 5 line-search iterations, eulerdamp off (MJX
+    # speed tuning); dm_control = 10 / 20 with eulerdamp, dm_control's stepping.
+    solver: Literal["fast", "dm_control"] = "fast"
     num_contexts: int = 100  # training contexts sampled per seed
     context: tuple[float, ...] = ()  # the single context of setting=specific
 
@@ -418,6 +421,8 @@ def validate(cfg: Config) -> Config:
                 "use setting=default (or leave it out)"
             )
         cfg = dataclasses.replace(cfg, setting=("default",))
+    if cfg.env.solver != "fast" and cfg.env.name != "walker":
+        raise ConfigError("env.solver applies to env=walker only")
     if "specific" in cfg.setting and not cfg.env.context:
         raise ConfigError("setting=specific needs env.context=<dim0>,<dim1>")
     if not cfg.seeds:

@@ -28,9 +28,7 @@ def load_run(run_dir: str):
             cfg = C.from_dict(json.load(f))
     except (json.JSONDecodeError, TypeError) as e:
         raise io.CheckpointError(f"corrupt config.json in {run_dir}: {e}") from None
-    env = envs.make(
-        cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal
-    )
+    env = envs.from_config(cfg.env)
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
     template = jax.eval_shape(program.init, keys, pools)

@@ -133,9 +133,7 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
     if main:
         os.makedirs(run_dir, exist_ok=True)
         io.atomic_write(os.path.join(run_dir, "config.json"), C.dumps(cfg).encode())
-    env = envs.make(
-        cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal
-    )
+    env = envs.from_config(cfg.env)
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
     log = io.JsonlWriter(os.path.join(run_dir, "metrics.jsonl"), enabled=main)

@@ -68,6 +68,8 @@ def test_coercion_and_aliases():
         (["mode"], "key=value"),
         (["setting=specific"], "env.context"),
         (["mode=default", "setting=single_0"], "default context only"),
+        (["env=cartpole", "env.solver=dm_control"], "env=walker only"),
+        (["env.solver=exact"], "not one of"),
     ],
 )
 def test_bad_input_has_a_clear_error(argv, needle):
@@ -97,3 +99,13 @@ def test_help_lists_every_key():
     text = C.help_text()
     for key in ("env.obs", "model.deter", "train.train_ratio", "mode", "seeds"):
         assert key in text
+
+
+def test_study_preset_keeps_the_algorithm_and_shrinks_sizes():
+    """model=study: the small config's constants, smaller nets, train ratio 256."""
+    small, study = C.parse([]), C.parse(["model=study"])
+    assert study.train.train_ratio == 256 and study.ratio == 1  # one update per iter
+    assert (study.train.batch, study.train.length) == (16, 64)
+    assert study.model.deter < small.model.deter and study.model.bins == 255
+    for k in ("free_bits", "horizon", "discount_horizon", "lam", "unimix"):
+        assert getattr(study.model, k) == getattr(small.model, k), k

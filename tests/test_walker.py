@@ -337,3 +337,30 @@ def test_render(sim):
     image = jax.jit(sim["physics"].render)(state.physics, state.context)
     assert image.shape == (64, 64, 3) and image.dtype == jnp.uint8
     assert int(image.max()) > int(image.min())
+
+
+def test_dm_control_solver_matches_dm_control_stepping():
+    """env.solver=dm_control steps like dm_control's Newton 100 / 50; fast does not."""
+    ref = walker.make_mj_model(solver="dm_control")
+    ref.opt.iterations, ref.opt.ls_iterations, ref.opt.tolerance = 100, 50, 1e-8
+    models = {s: walker.make_mj_model(solver=s) for s in walker.SOLVERS}
+    d = mujoco.MjData(ref)
+    d.qpos[:] = [0.0, 0.0, 0.1, 0.3, -0.4, 0.1, -0.2, -0.3, 0.0]
+    mujoco.mj_forward(ref, d)
+    rng = np.random.default_rng(0)
+    err = {s: [] for s in models}
+    for _ in range(60):  # the walker falls and lands: contacts are active
+        ctrl = rng.uniform(-1.0, 1.0, 6)
+        for s, m in models.items():  # one control step from the reference state
+            d2 = mujoco.MjData(m)
+            d2.qpos[:], d2.qvel[:], d2.ctrl[:] = d.qpos, d.qvel, ctrl
+            mujoco.mj_step(m, d2, nstep=walker.N_SUBSTEPS)
+            err[s].append(d2.qvel.copy())
+        d.ctrl[:] = ctrl
+        mujoco.mj_step(ref, d, nstep=walker.N_SUBSTEPS)
+        for s in models:
+            err[s][-1] = np.abs(err[s][-1] - d.qvel).max()
+    assert np.median(err["dm_control"]) < 1e-6
+    assert np.median(err["fast"]) > 1e-2  # 2 / 5 iterations without eulerdamp
+    with pytest.raises(ValueError, match="env.solver"):
+        walker.make_mj_model(solver="exact")
