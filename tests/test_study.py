@@ -1,0 +1,133 @@
+"""study.py: block definitions, argument checks, convergence and claims (no training),
+plus one whole debug-sized block under -m slow."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+from conftest import run_cli
+
+from mjx_dreamer import config as C
+from mjx_dreamer import study
+from mjx_dreamer.eval_run import method
+
+
+def test_blocks_cover_table_1_and_share_default_with_hidden():
+    b = study.BLOCKS["cartpole-features"]
+    opts, _ = study.parse(["seeds=3", "out=/tmp/x"])
+    cfgs = {p.name: C.parse(study.program_args(opts, p, [])) for p in b.programs}
+    assert cfgs["hidden"].setting == ("default", "single_0", "single_1", "dual")
+    for name in ("concat", "crssm"):
+        assert cfgs[name].setting == ("single_0", "single_1", "dual")
+        assert cfgs[name].mode == name
+    assert all(c.seeds == C.SEED_LABELS[:3] for c in cfgs.values())
+    assert all(
+        c.model.deter == C.parse(["model=study"]).model.deter for c in cfgs.values()
+    )
+    walker = study.BLOCKS["walker-features"]
+    assert walker.steps == 100_000 and walker.programs[-1].setting == "experts"
+    # The default-context method is the hidden agent trained at the default context.
+    assert method("hidden", "default") == "default"
+    assert (
+        method("hidden", "dual") == "hidden" and method("crssm", "default") == "crssm"
+    )
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["block=cartpole"], "block='cartpole' is not one of"),
+        (["seeds=0"], "seeds must be"),
+        (["seeds=11"], "seeds must be"),
+        (["episodes=0"], "episodes must be"),
+        (["model.detr=3"], "did you mean 'model.deter'"),
+    ],
+)
+def test_bad_study_arguments_are_refused(argv, needle):
+    with pytest.raises(C.ConfigError, match=needle):
+        study.parse(argv)
+
+
+def test_convergence_reads_per_agent_returns(tmp_path):
+    cfg = C.parse(["mode=hidden", "setting=default,dual", "seeds=0,42"])
+    (tmp_path / "config.json").write_text(C.dumps(cfg))
+    chunks = [[20, 480, 30, 100], [60, 300, 476, 200]]  # agents: setting-major
+    rows = [{"phase": "prefill", "env_steps": 1000}]
+    rows += [
+        {"phase": "train", "env_steps": 2000 * (i + 1), "per_agent": {"env/return": r}}
+        for i, r in enumerate(chunks)
+    ]
+    (tmp_path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    got = study.convergence(str(tmp_path), 475.0)
+    assert [(g["setting"], g["seed"]) for g in got] == [
+        ("default", 0),
+        ("default", 42),
+        ("dual", 0),
+        ("dual", 42),
+    ]
+    assert [g["reached_at"] for g in got] == [None, 2000, 4000, None]
+    assert [g["last"] for g in got] == [60, 300, 476, 200]
+    assert [g["best"] for g in got] == [60, 480, 476, 200]
+
+
+def _comparison(method, scores, region):
+    return {
+        "env": "cartpole",
+        "obs": "features",
+        "setting": "dual",
+        "method": method,
+        "scores": scores,
+        "region": region,
+    }
+
+
+def test_claims_verdicts_follow_the_poi_interval():
+    rng = np.random.default_rng(0)
+    region = ["I"] * 6 + ["E"] * 6
+    good = rng.uniform(0.8, 1.0, (5, 12))
+    bad = rng.uniform(0.0, 0.2, (5, 12))
+    same = rng.uniform(0.0, 1.0, (5, 12))
+    scores = {
+        "comparisons": [
+            _comparison("hidden", good.tolist(), region),  # hidden > default: holds
+            _comparison("default", bad.tolist(), region),
+            _comparison("concat", bad.tolist(), region),  # concat > hidden: reversed
+            _comparison("crssm", same.tolist(), region),
+        ]
+    }
+    got = {
+        (r["claim"].split(":")[-1].strip(), r["region"]): r
+        for r in study.claims(scores, 200)
+    }
+    assert got[("training on many contexts helps", "I")]["verdict"] == "holds"
+    assert got[("concat > hidden", "E")]["verdict"] == "reversed"
+    assert got[("training on many contexts helps", "E")]["poi"] == pytest.approx(1.0)
+    assert all(r["seeds"] == 5 for r in got.values())
+    md = study.claims_markdown(list(got.values()))
+    assert md.count("| cartpole-features | dual |") == len(got)
+
+
+@pytest.mark.slow
+def test_whole_debug_block_trains_evaluates_reports_and_resumes(tmp_path):
+    out = tmp_path / "block"
+    args = ["seeds=1", "episodes=2", "model=debug", "steps=900", f"out={out}"]
+    done = run_cli("study.py", *args, timeout=1800)
+    assert done.returncode == 0, done.stderr[-2000:]
+    for p in ("hidden", "concat", "crssm"):
+        assert (out / p / "eval.jsonl").exists()
+    rows = [json.loads(x) for x in open(out / "hidden" / "eval.jsonl")]
+    modes = {(r["mode"], r["setting"]) for r in rows}
+    assert ("default", "default") in modes and ("hidden", "dual") in modes
+    assert ("random", "random") in modes
+    assert not any(
+        r["mode"] == "random"
+        for r in map(json.loads, open(out / "crssm" / "eval.jsonl"))
+    )
+    log = json.load(open(out / "study.json"))
+    assert set(log["programs"]) == {"hidden", "concat", "crssm"}
+    assert (out / "report" / "claims.md").exists()
+    before = os.path.getmtime(out / "crssm" / "eval.jsonl")
+    again = run_cli("study.py", *args, timeout=600)  # resumes: nothing to train
+    assert again.returncode == 0 and again.stdout.count("evaluated already") == 3
+    assert os.path.getmtime(out / "crssm" / "eval.jsonl") == before
