@@ -1,11 +1,13 @@
 """Run one Table-1 block (train, evaluate, report): ``python study.py block=cartpole-features``.
 
 python study.py [block=cartpole-features|cartpole-pixels|walker-features] [out=runs/study-<block>]
-                [seeds=10] [episodes=50] [train.py overrides, e.g. model.compute_dtype=bfloat16]
+                [seeds=10] [episodes=50] [keep=results/<folder>]
+                [train.py overrides, e.g. model.compute_dtype=bfloat16]
 
 Trains every mode program of the block with the model=study preset (docs/study.md), writes
-each program's eval.jsonl as soon as it finishes, then <out>/report. Rerun the same command
-to resume a block that was cut short.
+each program's eval.jsonl as soon as it finishes (keep= also copies its small files there,
+gzipped), then <out>/report and <out>/report/claims.md. Rerun the same command to resume a
+block that was cut short. Exit status: 2 bad input, 1 a failed run.
 """
 
 from __future__ import annotations

@@ -10,8 +10,10 @@ program (a program with a checkpoint resumes training bit-exactly).
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
+import shutil
 import time
 from typing import NamedTuple
 
@@ -56,12 +58,18 @@ BLOCKS = {
         steps=100_000,
     ),
 }
-KEYS = {"block": str, "out": str, "seeds": int, "episodes": int}
+KEYS = {"block": str, "out": str, "seeds": int, "episodes": int, "keep": str}
 
 
 def parse(argv: list[str]) -> tuple[dict, list[str]]:
     """Split argv into study options and train.py overrides (validated, no jax)."""
-    opts = {"block": "cartpole-features", "out": "", "seeds": 10, "episodes": 50}
+    opts = {
+        "block": "cartpole-features",
+        "out": "",
+        "seeds": 10,
+        "episodes": 50,
+        "keep": "",  # a folder (e.g. in results/) that gets each finished program's files
+    }
     rest = []
     for arg in argv:
         key, _, raw = arg.partition("=")
@@ -159,13 +167,36 @@ def run(opts: dict, overrides: list[str]) -> dict:
         )
         _write_json(log_path, log)
         print(f"[study] {p.name}: {t1 - t0:.0f} s train, {time.time() - t1:.0f} s eval")
+        if opts["keep"]:
+            keep(d, os.path.join(opts["keep"], p.name))
+            keep(out, opts["keep"], ("study.json",))
     rep = os.path.join(out, "report")
     report.main([*dirs, f"expert={b.expert}", f"out={rep}"])
     with open(os.path.join(rep, "scores.json")) as f:
         text = claims_markdown(claims(json.load(f)))
     io.atomic_write(os.path.join(rep, "claims.md"), text.encode())
     print(f"[study] claims: {os.path.join(rep, 'claims.md')}")
+    if opts["keep"]:
+        keep(out, opts["keep"], ("study.json",))
+        shutil.copytree(rep, os.path.join(opts["keep"], "report"), dirs_exist_ok=True)
     return log
+
+
+def keep(src: str, dst: str, names=("config.json", "eval.jsonl", "metrics.jsonl")):
+    """Copy a run's small result files to dst, the .jsonl ones gzipped (no checkpoint)."""
+    os.makedirs(dst, exist_ok=True)
+    for name in names:
+        path = os.path.join(src, name)
+        if not os.path.exists(path):
+            continue
+        if name.endswith(".jsonl"):
+            with (
+                open(path, "rb") as f,
+                gzip.open(os.path.join(dst, name + ".gz"), "wb") as g,
+            ):
+                shutil.copyfileobj(f, g)
+        else:
+            shutil.copy(path, os.path.join(dst, name))
 
 
 # The paper's headline claims as (claim, method X, method Y): X beats Y where
