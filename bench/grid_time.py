@@ -4,7 +4,7 @@
 
 Counts one paper-config update's FLOPs (XLA cost analysis on the CPU backend, which
 multiplies scan bodies by their trip counts) for CartPole / Walker x features / pixels,
-multiplies by the grid's updates (benchmark.md 1: 10 configs x 10 seeds per task and
+multiplies by the grid's updates (the paper's grid: 10 configs x 10 seeds per task and
 modality, 21 x 5 featurized experts per task; train ratio 512 on 16 x 64 windows, so
 0.5 updates per env step) and divides by (a) the measured updates/s of the largest
 agent batch in --measured, scaled by each cell's FLOPs against the measured cell's, and
@@ -37,7 +37,7 @@ def paper_update_flops(env_name: str, obs: str) -> float:
     """XLA's FLOPs of one paper-config update of one agent (abstract shapes, CPU)."""
     cfg = C.parse([f"env={env_name}", f"env.obs={obs}", "mode=crssm"])
     cfg = dataclasses.replace(cfg, seeds=(0,), progress=False, devices=1)
-    env = envs.make(cfg.env.name, cfg.env.obs, cfg.env.dynamics)
+    env = envs.from_config(cfg.env)
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
     return update_flops(program, jax.eval_shape(program.init, keys, pools), cfg)

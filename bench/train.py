@@ -63,9 +63,7 @@ def measure(
     cfg = dataclasses.replace(
         base, seeds=tuple(range(agents)), progress=False, devices=devices
     )
-    env = envs.make(
-        cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal
-    )
+    env = envs.from_config(cfg.env)
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
     runner = program.prefill(program.init(keys, pools))[0]
@@ -82,6 +80,7 @@ def measure(
     q, p = cfg.block
     updates = iters // q * p
     flops = update_flops(program, runner, cfg) if flops and agents == 1 else None
+    stats = jax.devices()[0].memory_stats() or {}  # None on a CPU
     assert np.isfinite(np.asarray(m["wm/loss"])).all()
     return {
         "agents": agents,
@@ -92,6 +91,8 @@ def measure(
         "updates_per_s_total": updates * agents / dt,
         "env_steps_per_s_total": iters * cfg.env.num_envs * agents / dt,
         "update_flops": flops,
+        # Peak device memory of the process so far (programs of fewer agents ran first).
+        "peak_memory_gib": stats.get("peak_bytes_in_use", 0) / 2**30 or None,
     }
 
 

@@ -137,6 +137,7 @@ HELP = {
     "env.time_limit_terminal": "the time limit ends an episode as terminal",
     "env.dynamics": "cartpole: mjx | carl (CARL's analytic step)",
     "env.num_contexts": "training contexts sampled per agent",
+    "env.solver": "walker: fast (MJX-tuned solver iterations) | dm_control",
     "env.context": "the one context of setting=specific, e.g. 9.8,0.5",
     "model.deter": "GRU state size",
     "model.hidden": "RSSM hidden layer width",
@@ -190,7 +191,7 @@ def help_text() -> str:
         "usage: python train.py [key=value ...]",
         "",
         "presets: " + "; ".join(f"{g}={'|'.join(p)}" for g, p in C.PRESETS.items()),
-        "  (model=debug|cpu also picks train=debug|cpu unless train= is given)",
+        "  (model=debug|cpu|study also picks that train= preset unless train= is given)",
         "aliases: " + ", ".join(f"{a} -> {b}" for a, b in C.ALIASES.items()),
         "",
     ]

@@ -31,6 +31,9 @@ class EnvConfig:
     dynamics: Literal["mjx", "carl"] = (
         "mjx"  # cartpole only: carl = CARL's analytic step
     )
+    # walker only: fast = 2 Newton / 5 line-search iterations, eulerdamp off (MJX
+    # speed tuning); dm_control = 10 / 20 with eulerdamp, dm_control's stepping.
+    solver: Literal["fast", "dm_control"] = "fast"
     num_contexts: int = 100  # training contexts sampled per seed
     context: tuple[float, ...] = ()  # the single context of setting=specific
 
@@ -158,7 +161,7 @@ PRESETS: dict[str, dict[str, object]] = {
     },
     "model": {
         "small": ModelConfig(),
-        # method.md section 15: every code path, tiny sizes, seconds on a CPU.
+        # docs/method.md 11: every code path, tiny sizes, seconds on a CPU.
         "debug": ModelConfig(
             deter=64,
             hidden=64,
@@ -198,6 +201,26 @@ PRESETS: dict[str, dict[str, object]] = {
             # and learned faster per wall second (bench/results/learn-cartpole-*).
             bins=63,
         ),
+        # The zero-shot study on one GPU (docs/study.md): the small config's algorithm
+        # and constants at half its widths and a quarter of its latent size, so a
+        # program of 30-40 such agents costs about what one small agent costs there.
+        # Learning rates as model=cpu: it gets 12.5k updates, half the small config's.
+        "study": ModelConfig(
+            deter=256,
+            hidden=256,
+            stoch=16,
+            classes=16,
+            enc_layers=3,
+            enc_units=256,
+            dec_layers=3,
+            dec_units=256,
+            head_layers=2,
+            head_units=256,
+            cnn_depth=16,
+            model_lr=3e-4,
+            actor_lr=1e-4,
+            critic_lr=3e-4,
+        ),
     },
     "train": {
         "paper": TrainConfig(),
@@ -218,10 +241,12 @@ PRESETS: dict[str, dict[str, object]] = {
             chunk_iters=250,
             steps=12_000,
         ),
+        # B x T as the paper; train ratio 256 (12.5k updates in CartPole's 50k steps).
+        "study": TrainConfig(train_ratio=256.0),
     },
 }
 # Picking model=debug|cpu also picks the matching train preset unless train= is given.
-MODEL_TRAIN = {"debug": "debug", "cpu": "cpu"}
+MODEL_TRAIN = {"debug": "debug", "cpu": "cpu", "study": "study"}
 # Short top-level spellings for common nested keys.
 ALIASES = {"obs": "env.obs", "steps": "train.steps", "seed": "seeds"}
 
@@ -457,6 +482,8 @@ def validate(cfg: Config) -> Config:
                 "use setting=default (or leave it out)"
             )
         cfg = dataclasses.replace(cfg, setting=("default",))
+    if cfg.env.solver != "fast" and cfg.env.name != "walker":
+        raise ConfigError("env.solver applies to env=walker only")
     for name, values in (("seeds", cfg.seeds), ("setting", cfg.setting)):
         if not values:
             raise ConfigError(f"{name} must name at least one {name.rstrip('s')}")

@@ -30,14 +30,18 @@ def load_run(run_dir: str):
     except (json.JSONDecodeError, TypeError) as e:
         raise io.CheckpointError(f"corrupt config.json in {run_dir}: {e}") from None
     stored = io.read_checkpoint(run_dir)  # verified before anything is built
-    env = envs.make(
-        cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal
-    )
+    env = envs.from_config(cfg.env)
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
     template = jax.eval_shape(program.init, keys, pools)
     runner, meta = io.load_runner(run_dir, template, stored)
     return cfg, env, program, runner, meta
+
+
+def method(mode: str, setting: str) -> str:
+    """The method an agent's rows score as: a hidden-context agent trained at the
+    default context only is the default-context method (same networks, same data)."""
+    return "default" if mode == "hidden" and setting == "default" else mode
 
 
 def _rows(base: dict, contexts, returns, lengths, grid_index) -> list[dict]:
@@ -98,7 +102,7 @@ def evaluate_run(
         base = {
             "env": cfg.env.name,
             "obs": cfg.env.obs,
-            "mode": cfg.mode,
+            "mode": method(cfg.mode, spec.setting),
             "setting": spec.setting,
             "seed": spec.seed,
             "checkpoint_step": int(meta["env_steps"]),

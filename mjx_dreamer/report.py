@@ -1,10 +1,10 @@
-"""Paper-style report from eval.jsonl files: Table 1, Fig. 2/3 plots, POI (benchmark.md 8-12).
+"""Paper-style report from eval.jsonl files: Table 1, Fig. 2/3 plots, POI (docs/method.md 10).
 
 python eval.py report <eval.jsonl | run dir ...> [key=value ...]  (keys: HELP below)
 
 expert=max scores against the env's maximum return (its episode length: CartPole 500,
 Walker 1000) at every expert context instead of trained experts; the paper's CartPole
-experts reach 500 in every expert context (benchmark.md 12), so for CartPole this is
+experts reach 500 in every expert context (docs/method.md 10.5), so for CartPole this is
 the paper's normalisation without training 21 experts. Random baselines stay measured.
 """
 
@@ -37,7 +37,7 @@ without one is refused: evaluate it first). Random baseline at an expert context
 uniform random policy's mean return per seed (seeds 0,42,1337,13,71, every distinct
 row's episodes pooled), max over seeds, whichever runs are given."""
 EXPERT_MODES = ("measured", "max")  # trained experts, or the env's maximum return
-# Paper Table 1 (benchmark.md 12.1): per row CP-feat, CP-pix, W-feat, W-pix x (I, E, I+E).
+# The paper's Table 1: per row CP-feat, CP-pix, W-feat, W-pix x (I, E, I+E).
 _PAPER = """
 single_0 default 1 1 - 1 .938 - .903 .561 - .940 .546 -
 single_0 hidden 1 1 - 1 .995 - .967 .764 - .945 .708 -
@@ -368,7 +368,7 @@ def _write_tables(out_dir: str, out: dict, comps: dict) -> None:
         "",
         f"IQM of {kind}. CI: {meta['ci']}, {meta['reps']} replicates, bootstrap "
         f"seed {meta['seed']} per cell. Policy `{meta['policy']}`; nearest-expert "
-        f"ties -> `{meta['tie']}` expert in the fixed benchmark.md 9.2 order. "
+        f"ties -> `{meta['tie']}` expert in the fixed order of docs/method.md 10.5. "
         f"Aggregate drop_seed_index: {meta['drop_seed_index']} (authors' like-for-like "
         "quirk when set). `*` = best IQM in the column within a setting. "
         f"{meta['rows']} rows from {len(meta['files'])} files.",

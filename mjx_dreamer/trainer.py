@@ -101,9 +101,7 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
         )
     # Read and verify the checkpoint before anything is built or compiled.
     stored = io.read_checkpoint(run_dir) if cfg.resume else None
-    env = envs.make(
-        cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal
-    )
+    env = envs.from_config(cfg.env)
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
     if cfg.resume:

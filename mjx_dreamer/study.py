@@ -1,0 +1,296 @@
+"""One Table-1 block as one command: train each mode program, evaluate it, report.
+
+A block is one (env, obs) row group of Table 1: the default-context agents, and the
+hidden, concat and cRSSM agents of every training setting (docs/study.md). Each mode is
+one vmapped program of settings x seeds agents; default and hidden share networks, so
+they share a program. A program's ``eval.jsonl`` is written as soon as it finishes, so a
+block cut short keeps what finished, and rerunning the command resumes it program by
+program (a program with a checkpoint resumes training bit-exactly).
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import os
+import shutil
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+from mjx_dreamer import config as C
+
+SETTINGS = "single_0,single_1,dual"
+
+
+class Program(NamedTuple):
+    """One vmapped training program of a block."""
+
+    name: str  # run dir name inside the block's out dir
+    mode: str
+    setting: str  # comma-separated settings, agents setting-major
+    seeds: int = 0  # 0 = the block's seed count
+
+
+class Block(NamedTuple):
+    env: str
+    obs: str
+    expert: str  # report normalisation: max (CartPole: 500) | measured (expert runs)
+    programs: tuple[Program, ...]
+    steps: int = 0  # env steps per agent; 0 = the paper's budget
+
+
+_MODES = (
+    Program("hidden", "hidden", "default," + SETTINGS),  # default agents ride along
+    Program("concat", "concat", SETTINGS),
+    Program("crssm", "crssm", SETTINGS),
+)
+BLOCKS = {
+    "cartpole-features": Block("cartpole", "features", "max", _MODES),
+    "cartpole-pixels": Block("cartpole", "pixels", "max", _MODES),
+    # The paper's appendix table: Walker at 100k steps, experts at the same budget.
+    "walker-features": Block(
+        "walker",
+        "features",
+        "measured",
+        (*_MODES, Program("experts", "hidden", "experts", seeds=5)),
+        steps=100_000,
+    ),
+}
+KEYS = {"block": str, "out": str, "seeds": int, "episodes": int, "keep": str}
+
+
+def parse(argv: list[str]) -> tuple[dict, list[str]]:
+    """Split argv into study options and train.py overrides (validated, no jax)."""
+    opts = {
+        "block": "cartpole-features",
+        "out": "",
+        "seeds": 10,
+        "episodes": 50,
+        "keep": "",  # a folder (e.g. in results/) that gets each finished program's files
+    }
+    rest = []
+    for arg in argv:
+        key, _, raw = arg.partition("=")
+        if key in KEYS:
+            opts[key] = C._coerce(key, raw, KEYS[key])
+        else:
+            rest.append(arg)
+    if opts["block"] not in BLOCKS:
+        raise C.ConfigError(f"block={opts['block']!r} is not one of {list(BLOCKS)}")
+    if not 1 <= opts["seeds"] <= len(C.SEED_LABELS):
+        raise C.ConfigError(f"seeds must be 1..{len(C.SEED_LABELS)}")
+    if opts["episodes"] < 1:
+        raise C.ConfigError("episodes must be >= 1")
+    opts["out"] = opts["out"] or os.path.join("runs", "study-" + opts["block"])
+    for p in BLOCKS[opts["block"]].programs:  # every program's config parses
+        C.parse(program_args(opts, p, rest))
+    return opts, rest
+
+
+def program_args(opts: dict, p: Program, overrides: list[str]) -> list[str]:
+    """train.py arguments of one program of the block."""
+    b = BLOCKS[opts["block"]]
+    seeds = C.SEED_LABELS[: p.seeds or opts["seeds"]]
+    args = [
+        f"env={b.env}",
+        f"obs={b.obs}",
+        "model=study",
+        f"mode={p.mode}",
+        f"setting={p.setting}",
+        "seeds=" + ",".join(map(str, seeds)),
+        "progress=false",
+        f"run_dir={os.path.join(opts['out'], p.name)}",
+    ]
+    if b.steps:
+        args.append(f"steps={b.steps}")
+    return args + overrides
+
+
+def convergence(run_dir: str, target: float) -> list[dict]:
+    """Per agent: first env step whose chunk return >= target, last and best return."""
+    rows = [json.loads(x) for x in open(os.path.join(run_dir, "metrics.jsonl"))]
+    rows = [r for r in rows if r.get("phase") == "train"]
+    cfg = C.from_dict(json.load(open(os.path.join(run_dir, "config.json"))))
+    out, i = [], 0
+    for setting in cfg.setting:
+        for seed in cfg.seeds:
+            rets = [(r["env_steps"], r["per_agent"]["env/return"][i]) for r in rows]
+            rets = [(s, v) for s, v in rets if v is not None]
+            hit = next((s for s, v in rets if v >= target), None)
+            out.append(
+                {
+                    "setting": setting,
+                    "seed": seed,
+                    "reached_at": hit,
+                    "last": rets[-1][1] if rets else None,
+                    "best": max((v for _, v in rets), default=None),
+                }
+            )
+            i += 1
+    return out
+
+
+def run(opts: dict, overrides: list[str]) -> dict:
+    """Train, evaluate (writing eval.jsonl per program) and report one block."""
+    from mjx_dreamer import eval_run, io, report, trainer
+
+    out, b = opts["out"], BLOCKS[opts["block"]]
+    os.makedirs(out, exist_ok=True)
+    log_path = os.path.join(out, "study.json")
+    log = json.load(open(log_path)) if os.path.exists(log_path) else {"programs": {}}
+    log.update(block=opts["block"], seeds=opts["seeds"], overrides=overrides)
+    log.setdefault("devices", []).append(_device())
+    dirs = []
+    for i, p in enumerate(b.programs):
+        d = os.path.join(out, p.name)
+        dirs.append(d)
+        if os.path.exists(os.path.join(d, eval_run.EVAL_FILE)):
+            print(f"[study] {p.name}: evaluated already, skipped", flush=True)
+            continue
+        resume = os.path.exists(os.path.join(d, "checkpoint.msgpack"))
+        argv = [f"resume={d}"] if resume else program_args(opts, p, overrides)
+        print(f"[study] {p.name}: {'resume' if resume else 'train'} {' '.join(argv)}")
+        t0 = time.time()
+        trainer.train(trainer.resolve(argv))
+        t1 = time.time()
+        # Random baselines once per block: the first program's rows serve every one.
+        info = eval_run.evaluate_run(d, opts["episodes"], random_baseline=i == 0)
+        rec = log["programs"].setdefault(p.name, {})
+        rec.update(
+            args=argv,
+            train_seconds=rec.get("train_seconds", 0.0) + t1 - t0,
+            eval_seconds=time.time() - t1,
+            agents=info["agents"],
+            convergence=convergence(d, 475.0 if b.env == "cartpole" else 0.0),
+        )
+        _write_json(log_path, log)
+        print(f"[study] {p.name}: {t1 - t0:.0f} s train, {time.time() - t1:.0f} s eval")
+        if opts["keep"]:
+            keep(d, os.path.join(opts["keep"], p.name))
+            keep(out, opts["keep"], ("study.json",))
+    rep = os.path.join(out, "report")
+    if report.main([*dirs, f"expert={b.expert}", f"out={rep}"]) != 0:
+        raise ValueError(f"the report refused the runs in {out} (its error is above)")
+    with open(os.path.join(rep, "scores.json")) as f:
+        text = claims_markdown(claims(json.load(f)))
+    io.atomic_write(os.path.join(rep, "claims.md"), text.encode())
+    print(f"[study] claims: {os.path.join(rep, 'claims.md')}")
+    if opts["keep"]:
+        keep(out, opts["keep"], ("study.json",))
+        shutil.copytree(rep, os.path.join(opts["keep"], "report"), dirs_exist_ok=True)
+    return log
+
+
+def keep(src: str, dst: str, names=("config.json", "eval.jsonl", "metrics.jsonl")):
+    """Copy a run's small result files to dst, the .jsonl ones gzipped (no checkpoint)."""
+    os.makedirs(dst, exist_ok=True)
+    for name in names:
+        path = os.path.join(src, name)
+        if not os.path.exists(path):
+            continue
+        if name.endswith(".jsonl"):
+            with (
+                open(path, "rb") as f,
+                gzip.open(os.path.join(dst, name + ".gz"), "wb") as g,
+            ):
+                shutil.copyfileobj(f, g)
+        else:
+            shutil.copy(path, os.path.join(dst, name))
+
+
+# The paper's headline claims as (claim, method X, method Y): X beats Y where
+# P(X > Y) has its 95% CI above 1/2.
+CLAIMS = (
+    ("hidden > default: training on many contexts helps", "hidden", "default"),
+    ("explicit conditioning helps: concat > hidden", "concat", "hidden"),
+    ("explicit conditioning helps: cRSSM > hidden", "crssm", "hidden"),
+    ("cRSSM > concat", "crssm", "concat"),
+    ("cRSSM > default", "crssm", "default"),
+)
+
+
+def claims(scores: dict, reps: int = 2000) -> list[dict]:
+    """Per claim, setting and region: P(X > Y) [95% CI] from a report's scores.json."""
+    from mjx_dreamer import scoring as sc
+
+    mats = {}  # (env, obs, setting, method, region) -> scores [S, K]
+    for c in scores["comparisons"]:
+        region = np.asarray(c["region"])
+        for r in sc.REGIONS:
+            x = np.asarray(c["scores"], np.float64)[:, region == r]
+            if x.size:
+                mats[(c["env"], c["obs"], c["setting"], c["method"], r)] = x
+    out = []
+    for name, x, y in CLAIMS:
+        for (e, o, s, m, r), a in mats.items():
+            if m != x or (e, o, s, y, r) not in mats:
+                continue
+            pairs = {"p": (a, mats[(e, o, s, y, r)])}
+            p, lo, hi = sc.poi_ci(pairs, reps, 0, truncate=True)["p"]
+            n = min(len(a), len(mats[(e, o, s, y, r)]))  # seeds compared
+            verdict = "holds" if lo > 0.5 else "reversed" if hi < 0.5 else "unresolved"
+            if n < 3:  # a bootstrap over fewer seeds has no spread to speak of
+                verdict = "too few seeds"
+            out.append(
+                dict(
+                    claim=name,
+                    env=e,
+                    obs=o,
+                    setting=s,
+                    region=r,
+                    poi=p,
+                    lo=lo,
+                    hi=hi,
+                    seeds=n,
+                    verdict=verdict,
+                )
+            )
+    return out
+
+
+def claims_markdown(rows: list[dict]) -> str:
+    """The claims table: holds (CI above 1/2), reversed (below) or unresolved."""
+    lines = [
+        "# The paper's headline claims at this scale",
+        "",
+        "P(X > Y): probability of improvement over seeds x contexts (rliable), 95%",
+        "stratified-bootstrap CI; *holds* if the CI lies above 1/2, *reversed* if below.",
+        "",
+        "| claim | env-obs | setting | region | seeds | P(X > Y) [95% CI] | verdict |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['claim']} | {r['env']}-{r['obs']} | {r['setting']} | {r['region']} "
+            f"| {r['seeds']} "
+            f"| {r['poi']:.2f} [{r['lo']:.2f}, {r['hi']:.2f}] | {r['verdict']} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _device() -> dict:
+    """Where this (part of the) block ran: card, commit, start time."""
+    import subprocess
+
+    import jax
+
+    # A copied tree without .git (a GPU host) passes its commit in GIT_COMMIT.
+    git = ["git", "rev-parse", "HEAD"]
+    commit = (
+        os.environ.get("GIT_COMMIT")
+        or subprocess.run(git, capture_output=True, text=True).stdout.strip()
+    )
+    return {
+        "device": jax.devices()[0].device_kind,
+        "count": jax.device_count(),
+        "commit": commit or "unknown",
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    }
+
+
+def _write_json(path: str, obj) -> None:
+    from mjx_dreamer import io
+
+    io.atomic_write(path, (json.dumps(obj, indent=1) + "\n").encode())
