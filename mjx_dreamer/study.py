@@ -74,7 +74,7 @@ def parse(argv: list[str]) -> tuple[dict, list[str]]:
     for arg in argv:
         key, _, raw = arg.partition("=")
         if key in KEYS:
-            opts[key] = C._coerce(key, raw, KEYS[key])
+            opts[key] = C.coerce(key, raw, KEYS[key])
         else:
             rest.append(arg)
     if opts["block"] not in BLOCKS:
