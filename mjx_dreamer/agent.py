@@ -44,6 +44,20 @@ class AgentState:
     updates: Array  # [] i32 number of updates done
 
 
+@struct.dataclass
+class AgentParams:
+    """What acting, evaluation and dreams need: the networks, no optimiser state."""
+
+    wm: Params  # {"encoder", "rssm", "decoder", "reward", "cont"}
+    actor: Params
+    critic: Params  # not read by acting; kept so a run's values can be inspected
+
+
+def acting_params(state: AgentState) -> AgentParams:
+    """The parameters of an AgentState (any leading axes) that acting reads."""
+    return AgentParams(wm=state.wm, actor=state.actor, critic=state.critic)
+
+
 class PolicyCarry(NamedTuple):
     """Acting state per env."""
 
@@ -55,8 +69,8 @@ class Agent(NamedTuple):
     """Record of pure agent functions (plus the world model and behaviour records)."""
 
     init: Callable  # (key) -> AgentState
-    initial_carry: Callable  # (state, n) -> PolicyCarry
-    act: Callable  # (state, carry, obs, image, context, is_first, key, deterministic)
+    initial_carry: Callable  # (params, n) -> PolicyCarry
+    act: Callable  # (params, carry, obs, image, context, is_first, key, deterministic)
     random_action: Callable  # (key, n) -> [n, A]
     update: Callable  # (state, batch [B, T], key) -> (state, metrics)
     wm: WorldModel
@@ -123,12 +137,14 @@ def make_agent(
             updates=jnp.zeros((), jnp.int32),
         )
 
-    def initial_carry(state: AgentState, n: int) -> PolicyCarry:
+    # initial_carry and act read only .wm and .actor: they take an AgentState or the
+    # AgentParams of an agent file alike.
+    def initial_carry(params: AgentParams | AgentState, n: int) -> PolicyCarry:
         """Learned initial latent [n, ...] and a zero previous action [n, A]."""
-        return PolicyCarry(wm.initial(state.wm, n), jnp.zeros((n, A), jnp.float32))
+        return PolicyCarry(wm.initial(params.wm, n), jnp.zeros((n, A), jnp.float32))
 
     def act(
-        state: AgentState,
+        params: AgentParams | AgentState,
         carry: PolicyCarry,
         obs: Array,
         image: Array,
@@ -143,12 +159,12 @@ def make_agent(
         chex.assert_shape([context], (N, C))
         chex.assert_shape([carry.prev_action], (N, A))
         k_obs, k_act = jax.random.split(key)
-        embed = wm.embed(state.wm, obs, image, context)
+        embed = wm.embed(params.wm, obs, image, context)
         latent = wm.obs_step(
-            state.wm, carry.latent, carry.prev_action, embed, is_first, context, k_obs
+            params.wm, carry.latent, carry.prev_action, embed, is_first, context, k_obs
         )
         latent = jax.tree.map(sg, latent)
-        dist = beh.policy(state.actor, wm.features(latent, context))
+        dist = beh.policy(params.actor, wm.features(latent, context))
         if deterministic:
             action = dists.action_mode(dist)
         elif discrete:  # exact one-hot for the env and replay

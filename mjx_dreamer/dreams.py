@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs import render
-from mjx_dreamer import io
+from mjx_dreamer import io, rollout
 from mjx_dreamer.replay import Transition
 
 Array = jax.Array
@@ -40,6 +40,13 @@ def parse_contexts(spec: str, space, dim: int) -> np.ndarray:
     if not out:
         raise ValueError(f"no context in {spec!r}")
     return space.validate(np.asarray(out))
+
+
+class CollectCarry(NamedTuple):
+    """The episode collection scan's carry (leaves [N, ...])."""
+
+    act: rollout.ActCarry
+    done: Array  # [N] bool: the env's first episode has ended
 
 
 class Plan(NamedTuple):
@@ -81,30 +88,24 @@ def make_plan(
 
 
 def make_collect(env, agent, steps: int, deterministic: bool = False):
-    """Jitted (state, pools [N, 1, C], key) -> (rows [N, T] physical c, valid [N, T])"""
-    normalize = env.contexts.normalize
+    """Jitted (params, pools [N, 1, C], key) -> (rows [N, T], valid [N, T]).
 
-    def collect(state, pools: Array, key: Array):
-        n = pools.shape[0]
+    rows are replay rows (normalised context); valid marks the rows up to and including
+    each env's first is_last (the episode).
+    """
+    step = rollout.make_step(env, agent, deterministic=deterministic)
+
+    def collect(params, pools: Array, key: Array):
         k_reset, k_loop = jax.random.split(key)
-        st = jax.vmap(env.reset)(jax.random.split(k_reset, n), pools)
-        carry = agent.initial_carry(state, n)
 
-        def body(c, k):
-            st, pc, done = c
-            ctx = normalize(st.context)
-            pc, action = agent.act(
-                state, pc, st.obs, st.image, ctx, st.is_first, k, deterministic
-            )
-            action = jnp.where(st.is_last[:, None], 0.0, action)  # as stored in replay
-            row = Transition(
-                *(st.obs, st.image, action, st.reward),
-                *(st.is_first, st.is_last, st.is_terminal, st.context),
-            )
-            # Rows up to and including the first is_last are the episode.
-            return (jax.vmap(env.step)(st, action), pc, done | st.is_last), (row, ~done)
+        def body(c: CollectCarry, k: Array) -> tuple[CollectCarry, tuple]:
+            act, row = step(params, c.act, k)
+            return CollectCarry(act, c.done | row.is_last), (row, ~c.done)
 
-        init = (st, carry, jnp.zeros((n,), bool))
+        n = pools.shape[0]
+        init = CollectCarry(
+            rollout.initial(env, agent, params, k_reset, pools), jnp.zeros((n,), bool)
+        )
         keys = jax.random.split(k_loop, steps)
         _, (rows, valid) = jax.lax.scan(body, init, keys)
         return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), (rows, valid))
@@ -277,7 +278,7 @@ def _episode(env, rows, valid, dec, n: int, b: int, P: int, columns: int, stem: 
 def dream_batch(env, agent, state, plan: Plan, key: Array, deterministic=False):
     """Collect [F*E, T] episodes, dream pair i's episode e at row i*E+e -> host arrays.
 
-    Returns (rows [F*E, T] with physical context, valid [F*E, T], decoded [pairs*E, T]).
+    Returns (rows [F*E, T] with normalised context, valid [F*E, T], decoded [pairs*E, T]).
     """
     E = plan.episodes
     collect = make_collect(env, agent, plan.steps, deterministic)

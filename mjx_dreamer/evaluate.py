@@ -8,7 +8,8 @@ import jax
 import jax.numpy as jnp
 
 from envs.base import Env
-from mjx_dreamer.agent import Agent, AgentState
+from mjx_dreamer import rollout
+from mjx_dreamer.agent import Agent, AgentParams
 from mjx_dreamer.sharding import over_agents
 
 Array = jax.Array
@@ -17,6 +18,16 @@ Array = jax.Array
 class EvalOut(NamedTuple):
     returns: Array  # [G, K, E] f32 episode returns (G agents, K contexts, E episodes)
     lengths: Array  # [G, K, E] i32 episode lengths (env steps after the reset row)
+
+
+class EvalCarry(NamedTuple):
+    """The evaluation scan's carry (leaves [N, ...], N = K * E envs)."""
+
+    act: rollout.ActCarry
+    done: Array  # [N] bool: the env's episode has ended
+    returns: Array  # [N] f32 return of the ended episode (0 until then)
+    lengths: Array  # [N] i32 its length
+    key: Array  # PRNG key of the loop
 
 
 def make_evaluate(
@@ -28,52 +39,45 @@ def make_evaluate(
     steps: int | None = None,
     mesh=None,
 ):
-    """Build jitted evaluate(states[G], contexts[G, K, C], keys[G, 2]) -> EvalOut.
+    """Build jitted evaluate(params[G], contexts[G, K, C], keys[G, 2]) -> EvalOut.
 
     `steps` caps the scan (default: the whole episode); unfinished episodes report 0.
     `mesh` (sharding.agent_mesh) splits the agents over devices.
     """
     # The reset row is given; episode_length steps reach the time limit.
     steps = steps or env.episode_length
-    normalize = env.contexts.normalize
+    step = rollout.make_step(env, agent, random_policy, deterministic)
 
-    def one_agent(state: AgentState, contexts: Array, key: Array) -> EvalOut:
+    def one_agent(params: AgentParams, contexts: Array, key: Array) -> EvalOut:
         k_reset, k_loop = jax.random.split(key)
         num_contexts = contexts.shape[0]
         # Each env's pool is its single fixed context: [K*E, 1, C].
         pools = jnp.repeat(contexts, episodes, axis=0)[:, None, :]
         n = pools.shape[0]
-        env_state = jax.vmap(env.reset)(jax.random.split(k_reset, n), pools)
-        carry = agent.initial_carry(state, n)
-        zeros = jnp.zeros((n,), jnp.float32)
-        done0 = jnp.zeros((n,), bool)
 
-        def body(c, _):
-            st, pc, done, ret, length, key = c
-            key, k_act = jax.random.split(key)
-            if random_policy:
-                action = agent.random_action(k_act, n)
-            else:
-                pc, action = agent.act(
-                    state,
-                    pc,
-                    st.obs,
-                    st.image,
-                    normalize(st.context),
-                    st.is_first,
-                    k_act,
-                    deterministic,
-                )
-            st = jax.vmap(env.step)(st, action)
+        def body(c: EvalCarry, _) -> tuple[EvalCarry, None]:
+            key, k_act = jax.random.split(c.key)
+            act, _ = step(params, c.act, k_act)
+            st = act.env_state
             # Mask each episode after its first is_last (the env would reset next).
-            finish = st.is_last & ~done
-            ret = jnp.where(finish, st.ep_return, ret)
-            length = jnp.where(finish, st.t, length)
-            return (st, pc, done | st.is_last, ret, length, key), None
+            finish = st.is_last & ~c.done
+            return EvalCarry(
+                act=act,
+                done=c.done | st.is_last,
+                returns=jnp.where(finish, st.ep_return, c.returns),
+                lengths=jnp.where(finish, st.t, c.lengths),
+                key=key,
+            ), None
 
-        init = (env_state, carry, done0, zeros, jnp.zeros((n,), jnp.int32), k_loop)
-        (_, _, _, ret, length, _), _ = jax.lax.scan(body, init, None, steps)
+        init = EvalCarry(
+            act=rollout.initial(env, agent, params, k_reset, pools),
+            done=jnp.zeros((n,), bool),
+            returns=jnp.zeros((n,), jnp.float32),
+            lengths=jnp.zeros((n,), jnp.int32),
+            key=k_loop,
+        )
+        out, _ = jax.lax.scan(body, init, None, steps)
         shape = (num_contexts, episodes)
-        return EvalOut(ret.reshape(shape), length.reshape(shape))
+        return EvalOut(out.returns.reshape(shape), out.lengths.reshape(shape))
 
     return over_agents(one_agent, mesh)

@@ -10,7 +10,8 @@ import numpy as np
 
 from envs.base import Env, EnvState
 from mjx_dreamer import replay as rb
-from mjx_dreamer.agent import Agent, AgentState, PolicyCarry, make_agent
+from mjx_dreamer import rollout
+from mjx_dreamer.agent import Agent, AgentState, make_agent
 from mjx_dreamer.config import Config
 from mjx_dreamer.sharding import agent_mesh, over_agents
 
@@ -21,8 +22,7 @@ class Runner(NamedTuple):
     """The one carry of the training scan (one agent; a leading axis batches agents)."""
 
     agent: AgentState
-    env_state: EnvState  # leaves [N, ...]
-    carry: PolicyCarry  # leaves [N, ...]
+    act: rollout.ActCarry  # env states and policy carries, leaves [N, ...]
     replay: rb.Replay  # leaves [cap, N, ...]
     key: Array  # PRNG key of the loop
     env_steps: Array  # [] i32 env steps so far (counts N per iteration, prefill too)
@@ -104,64 +104,35 @@ def make_program(cfg: Config, env: Env) -> Program:
     n = cfg.env.num_envs
     t = cfg.train
     capacity = max(-(-cfg.capacity // n), t.length + 1)
-    step_all = jax.vmap(env.step)
-    normalize = env.contexts.normalize
+    policy_step = rollout.make_step(env, agent)
+    random_step = rollout.make_step(env, agent, random_policy=True)
 
     def init(key: Array, pool: Array) -> Runner:
         k_agent, k_env, k_loop = jax.random.split(jax.random.fold_in(key, 2), 3)
         state = agent.init(k_agent)
-        env_state = jax.vmap(env.reset, in_axes=(0, None))(
-            jax.random.split(k_env, n), pool
-        )
-        row = _row(env_state, jnp.zeros((n, env.action_size), jnp.float32))
+        pools = jnp.broadcast_to(pool, (n, *pool.shape))  # every env walks one pool
+        act = rollout.initial(env, agent, state, k_env, pools)
+        # The ring's rows are shaped like a step's row (traced for shapes only).
+        _, row = jax.eval_shape(policy_step, state, act, k_env)
         return Runner(
             agent=state,
-            env_state=env_state,
-            carry=agent.initial_carry(state, n),
+            act=act,
             replay=rb.init(row, capacity),
             key=k_loop,
             env_steps=jnp.zeros((), jnp.int32),
         )
 
-    def _row(st: EnvState, action: Array) -> rb.Transition:
-        return rb.Transition(
-            obs=st.obs,
-            image=st.image,
-            action=action,
-            reward=st.reward,
-            is_first=st.is_first,
-            is_last=st.is_last,
-            is_terminal=st.is_terminal,
-            context=normalize(st.context),
-        )
-
     def env_iteration(runner: Runner, random_policy: bool) -> tuple[Runner, dict]:
         key, k_act = jax.random.split(runner.key)
-        st = runner.env_state
-        if random_policy:
-            carry, action = runner.carry, agent.random_action(k_act, n)
-        else:
-            carry, action = agent.act(
-                runner.agent,
-                runner.carry,
-                st.obs,
-                st.image,
-                normalize(st.context),
-                st.is_first,
-                k_act,
-            )
-        # DreamerV3 stores a zero action on is_last rows (the env resets next).
-        action = jnp.where(st.is_last[:, None], 0.0, action)
-        replay = rb.add(runner.replay, _row(st, action))
-        env_state = step_all(st, action)
+        step = random_step if random_policy else policy_step
+        act, row = step(runner.agent, runner.act, k_act)
         runner = runner._replace(
-            env_state=env_state,
-            carry=carry,
-            replay=replay,
+            act=act,
+            replay=rb.add(runner.replay, row),
             key=key,
             env_steps=runner.env_steps + n,
         )
-        return runner, _episode_stats(env_state)
+        return runner, _episode_stats(act.env_state)
 
     def learn(runner: Runner) -> tuple[Runner, dict]:
         key, k_sample, k_update = jax.random.split(runner.key, 3)
