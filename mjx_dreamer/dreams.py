@@ -275,7 +275,7 @@ def _episode(env, rows, valid, dec, n: int, b: int, P: int, columns: int, stem: 
     return res
 
 
-def dream_batch(env, agent, state, plan: Plan, key: Array, deterministic=False):
+def dream_batch(env, agent, params, plan: Plan, key: Array, deterministic=False):
     """Collect [F*E, T] episodes, dream pair i's episode e at row i*E+e -> host arrays.
 
     Returns (rows [F*E, T] with normalised context, valid [F*E, T], decoded [pairs*E, T]).
@@ -283,14 +283,14 @@ def dream_batch(env, agent, state, plan: Plan, key: Array, deterministic=False):
     E = plan.episodes
     collect = make_collect(env, agent, plan.steps, deterministic)
     pools = jnp.repeat(jnp.asarray(plan.factual), E, axis=0)[:, None, :]  # [F*E, 1, C]
-    rows, valid = collect(state, pools, jax.random.fold_in(key, 0))
+    rows, valid = collect(params, pools, jax.random.fold_in(key, 0))
     src = np.asarray([f * E + e for f, _ in plan.pairs for e in range(E)])
     cond = np.asarray([k for _, k in plan.pairs for _ in range(E)])
     ctx = env.contexts.normalize(jnp.asarray(plan.conds))[cond]
     batch = jax.tree.map(lambda x: x[src], rows)
     batch = batch._replace(context=jnp.broadcast_to(ctx[:, None], batch.context.shape))
     dream = make_dream(agent.wm, plan.post_steps)
-    dec = dream(state.wm, batch, jax.random.fold_in(key, 1))
+    dec = dream(params.wm, batch, jax.random.fold_in(key, 1))
     return jax.device_get((rows, valid, dec))
 
 
@@ -345,20 +345,19 @@ def dream_run(
     ``plan``: make_plan's keys (contexts, counterfactual, dim, episodes, post_steps,
     steps). Writes PNG strips, GIFs (pixels) and dreams.json to ``out``.
     """
-    from mjx_dreamer.eval_run import load_run
-    from mjx_dreamer.train_loop import agent_specs
+    from mjx_dreamer.runs import load_run
 
     if columns < 1:
         raise ValueError(f"columns must be >= 1, got {columns}")
-    cfg, env, program, runner, meta = load_run(run_dir)
-    specs = agent_specs(cfg, env.contexts)
+    run = load_run(run_dir)
+    cfg, env, specs, meta = run.cfg, run.env, run.specs, run.meta
     if not 0 <= agent < len(specs):
         raise ValueError(f"agent={agent} is out of range (the run has {len(specs)})")
     plan = make_plan(env.contexts, **plan)
-    state = jax.tree.map(lambda x: x[agent], runner.agent)
+    params = jax.tree.map(lambda x: x[agent], run.params)
     det = cfg.train.deterministic_eval if deterministic is None else deterministic
     key = jax.random.PRNGKey(seed)
-    rows, valid, dec = dream_batch(env, program.agent, state, plan, key, det)
+    rows, valid, dec = dream_batch(env, run.agent, params, plan, key, det)
     out = out or os.path.join(run_dir, "dreams")
     os.makedirs(out, exist_ok=True)
     spec = specs[agent]

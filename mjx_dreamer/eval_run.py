@@ -1,4 +1,4 @@
-"""Host side of evaluation: load a run's checkpoint, evaluate the grid, write eval.jsonl."""
+"""Host side of evaluation: load a run's agent file, evaluate the grid, write eval.jsonl."""
 
 from __future__ import annotations
 
@@ -9,33 +9,11 @@ import time
 import jax
 import numpy as np
 
-import envs
-from mjx_dreamer import config as C
 from mjx_dreamer import io, sharding
 from mjx_dreamer.evaluate import make_evaluate
-from mjx_dreamer.train_loop import agent_specs, make_program, training_pools
+from mjx_dreamer.runs import load_run
 
 EVAL_FILE = "eval.jsonl"
-
-
-def load_run(run_dir: str):
-    """(cfg, env, program, runner, meta) of a run directory's last checkpoint."""
-    path = os.path.join(run_dir, "config.json")
-    if not os.path.isfile(path):
-        raise io.CheckpointError(f"{run_dir} is not a run directory (no config.json)")
-    try:
-        with open(path) as f:
-            cfg = C.from_dict(json.load(f))
-    except (json.JSONDecodeError, TypeError) as e:
-        raise io.CheckpointError(f"corrupt config.json in {run_dir}: {e}") from None
-    env = envs.make(
-        cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal
-    )
-    program = make_program(cfg, env)
-    keys, pools = training_pools(cfg, env)
-    template = jax.eval_shape(program.init, keys, pools)
-    runner, meta = io.load_runner(run_dir, template)
-    return cfg, env, program, runner, meta
 
 
 def _rows(base: dict, contexts, returns, lengths, grid_index) -> list[dict]:
@@ -68,7 +46,8 @@ def evaluate_run(
     seed: int = 0,
 ) -> dict:
     """Evaluate every agent of a run on the 84-context grid (experts: their own context)."""
-    cfg, env, program, runner, meta = load_run(run_dir)
+    run = load_run(run_dir)
+    cfg, env, specs, meta = run.cfg, run.env, run.specs, run.meta
     space = env.contexts
     grid, changed = space.grid()
 
@@ -76,7 +55,6 @@ def evaluate_run(
         hit = np.where(np.all(np.isclose(grid, ctx, atol=1e-6), axis=1))[0]
         return (int(hit[0]), list(changed[hit[0]])) if len(hit) else (-1, None)
 
-    specs = agent_specs(cfg, space)
     experts_only = all(s.setting == "specific" for s in specs)
     if experts_only:
         contexts = np.asarray([[s.context] for s in specs], np.float32)  # [G, 1, C]
@@ -84,11 +62,9 @@ def evaluate_run(
         contexts = np.broadcast_to(grid, (len(specs), *grid.shape))  # [G, 84, C]
     key = jax.random.PRNGKey(seed)
     keys = jax.random.split(key, len(specs))
-    evaluate = make_evaluate(
-        env, program.agent, episodes, deterministic, mesh=program.mesh
-    )
+    evaluate = make_evaluate(env, run.agent, episodes, deterministic, mesh=run.mesh)
     t0 = time.time()
-    out = sharding.to_host(evaluate(runner.agent, contexts, keys))
+    out = sharding.to_host(evaluate(run.params, contexts, keys))
     seconds = time.time() - t0
     policy = "deterministic" if deterministic else "sampled"
     rows = []
@@ -104,9 +80,7 @@ def evaluate_run(
         }
         rows += _rows(base, contexts[g], out.returns[g], out.lengths[g], grid_index)
     if random_baseline:
-        rows += _random_rows(
-            cfg, env, program, runner, specs, grid, episodes, seed, grid_index
-        )
+        rows += _random_rows(run, grid, episodes, seed, grid_index)
     text = "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows)
     # Atomic replace: a second evaluation replaces the file, a killed one leaves the old.
     if sharding.is_main():  # with several processes, every one holds all rows
@@ -121,8 +95,9 @@ def evaluate_run(
     }
 
 
-def _random_rows(cfg, env, program, runner, specs, grid, episodes, seed, grid_index):
+def _random_rows(run, grid, episodes, seed, grid_index):
     """Uniform-random policy on the grid and the expert contexts, one row set per seed."""
+    cfg, env, specs = run.cfg, run.env, run.specs
     space = env.contexts
     experts = np.asarray(
         list(dict.fromkeys(tuple(map(float, c)) for c in space.experts))
@@ -130,14 +105,12 @@ def _random_rows(cfg, env, program, runner, specs, grid, episodes, seed, grid_in
     contexts = np.concatenate([grid, experts]).astype(np.float32)
     seeds = sorted({s.seed for s in specs}, key=[s.seed for s in specs].index)
     # Every seed has at least one agent; its state only shapes the (unused) policy carry.
-    first = jax.tree.map(lambda x: x[: len(seeds)], runner.agent)
+    first = jax.tree.map(lambda x: x[: len(seeds)], run.params)
     keys = np.stack(
         [np.asarray(jax.random.fold_in(jax.random.PRNGKey(seed), s)) for s in seeds]
     )
     mesh = sharding.agent_mesh(len(seeds), cfg.devices)
-    evaluate = make_evaluate(
-        env, program.agent, episodes, random_policy=True, mesh=mesh
-    )
+    evaluate = make_evaluate(env, run.agent, episodes, random_policy=True, mesh=mesh)
     ctx = np.broadcast_to(contexts, (len(seeds), *contexts.shape))
     out = sharding.to_host(evaluate(first, ctx, keys))
     rows = []

@@ -45,13 +45,13 @@ def atomic_write(path: str, data: bytes) -> None:
         raise
 
 
-def save_checkpoint(run_dir: str, tree: Any, meta: dict) -> str:
-    """Save a pytree (e.g. the batched Runner) and its metadata atomically.
+def save_checkpoint(run_dir: str, tree: Any, meta: dict, name: str = CHECKPOINT) -> str:
+    """Save a pytree (e.g. the batched Runner) and its metadata atomically as `name`.
 
     Every process must call it (the agent shards are gathered); process 0 writes.
     """
     leaves = jax.tree.leaves(sharding.to_host(tree))
-    path = os.path.join(run_dir, CHECKPOINT)
+    path = os.path.join(run_dir, name)
     if sharding.is_main():
         stored = {str(i): x for i, x in enumerate(leaves)}
         payload = {"meta": json.dumps(meta), "leaves": stored}
@@ -59,12 +59,14 @@ def save_checkpoint(run_dir: str, tree: Any, meta: dict) -> str:
     return path
 
 
-def load_checkpoint(run_dir: str, template: Any) -> tuple[Any, dict]:
+def load_checkpoint(
+    run_dir: str, template: Any, name: str = CHECKPOINT
+) -> tuple[Any, dict]:
     """Restore a pytree shaped like `template` (arrays or ShapeDtypeStructs) and its meta.
 
     `template` may be a function of the stored meta that returns the template.
     """
-    path = os.path.join(run_dir, CHECKPOINT)
+    path = os.path.join(run_dir, name)
     if not os.path.isfile(path):
         raise CheckpointError(f"no checkpoint at {path}")
     try:

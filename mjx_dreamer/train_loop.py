@@ -6,13 +6,13 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from envs.base import Env, EnvState
 from mjx_dreamer import replay as rb
 from mjx_dreamer import rollout
-from mjx_dreamer.agent import Agent, AgentState, make_agent
+from mjx_dreamer.agent import Agent, AgentState
 from mjx_dreamer.config import Config
+from mjx_dreamer.runs import agent_specs, build_agent
 from mjx_dreamer.sharding import agent_mesh, over_agents
 
 Array = jax.Array
@@ -43,50 +43,6 @@ class Program(NamedTuple):
         return 1 if self.mesh is None else self.mesh.size
 
 
-def agent_key(seed_label: int) -> Array:
-    """PRNG key of an agent, derived from its seed label alone (batch-independent)."""
-    return jax.random.PRNGKey(seed_label)
-
-
-class AgentSpec(NamedTuple):
-    """Who one agent of a batch is: its training setting, seed label and context."""
-
-    setting: str  # default | single_0 | single_1 | dual | specific
-    seed: int
-    context: tuple[float, ...] | None  # the single context of setting=specific
-
-
-def agent_specs(cfg: Config, space) -> list[AgentSpec]:
-    """Every agent of the batch, setting-major; `experts` expands to the expert set."""
-    specs = []
-    for setting in cfg.setting:
-        for seed in cfg.seeds:
-            if setting == "experts":  # benchmark.md 9.2: 20 unique expert contexts
-                unique = list(
-                    dict.fromkeys(tuple(float(v) for v in c) for c in space.experts)
-                )
-                specs += [AgentSpec("specific", seed, c) for c in unique]
-            elif setting == "specific":
-                specs.append(AgentSpec(setting, seed, tuple(cfg.env.context)))
-            else:
-                specs.append(AgentSpec(setting, seed, None))
-    return specs
-
-
-def training_pools(cfg: Config, env: Env) -> tuple[np.ndarray, np.ndarray]:
-    """Keys [G, 2] and training contexts [G, P, C] of every agent of agent_specs."""
-    space = env.contexts
-    keys, pools = [], []
-    for spec in agent_specs(cfg, space):
-        k_ctx = jax.random.fold_in(agent_key(spec.seed), 1)
-        pool = space.sample_train(
-            k_ctx, spec.setting, cfg.env.num_contexts, spec.context
-        )
-        pools.append(np.asarray(space.validate(pool)))
-        keys.append(np.asarray(agent_key(spec.seed)))
-    return np.stack(keys), np.stack(pools)
-
-
 def _episode_stats(state: EnvState) -> dict[str, Array]:
     done = state.is_last
     return {
@@ -98,9 +54,7 @@ def _episode_stats(state: EnvState) -> dict[str, Array]:
 
 def make_program(cfg: Config, env: Env) -> Program:
     """Build the agent and the jitted, agent-vmapped init / prefill / train chunks."""
-    agent = make_agent(
-        cfg, env.obs_size, env.action_size, env.discrete, env.pixels, env.contexts.dim
-    )
+    agent = build_agent(cfg, env)
     n = cfg.env.num_envs
     t = cfg.train
     capacity = max(-(-cfg.capacity // n), t.length + 1)

@@ -13,9 +13,10 @@ import numpy as np
 
 import envs
 from mjx_dreamer import config as C
-from mjx_dreamer import io, sharding
+from mjx_dreamer import io, runs, sharding
 from mjx_dreamer.config import iters_per_chunk, num_chunks
-from mjx_dreamer.train_loop import make_program, training_pools
+from mjx_dreamer.runs import training_pools
+from mjx_dreamer.train_loop import make_program
 
 EP_KEYS = ("episodes", "return_sum", "length_sum")
 
@@ -119,7 +120,7 @@ def _progress(cfg: C.Config, start: int):
     )
 
 
-def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
+def train(cfg: C.Config) -> str:
     """Train every agent of cfg to cfg.total_steps env steps; returns the run dir."""
     run_dir = cfg.run_dir or default_run_dir(cfg)
     if not cfg.resume and os.path.exists(os.path.join(run_dir, io.CHECKPOINT)):
@@ -133,9 +134,7 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
     if main:
         os.makedirs(run_dir, exist_ok=True)
         io.atomic_write(os.path.join(run_dir, "config.json"), C.dumps(cfg).encode())
-    env = envs.make(
-        cfg.env.name, cfg.env.obs, cfg.env.dynamics, cfg.env.time_limit_terminal
-    )
+    env = runs.make_env(cfg)
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
     log = io.JsonlWriter(os.path.join(run_dir, "metrics.jsonl"), enabled=main)
@@ -164,7 +163,7 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
                 **means,
             }
         )
-        io.save_runner(run_dir, runner, {"chunk": 0, "env_steps": env_steps})
+        runs.save(run_dir, runner, {"chunk": 0, "env_steps": env_steps})
     last_good = env_steps
     tb, bar = (
         (_tensorboard(run_dir), _progress(cfg, env_steps)) if main else (None,) * 2
@@ -195,19 +194,8 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
                         tb.add_scalar(k, v, env_steps)
                 tb.add_scalar("env/fps", fps, env_steps)
             if chunk % cfg.train.checkpoint_every == 0 or chunk == total_chunks:
-                io.save_runner(
-                    run_dir, runner, {"chunk": chunk, "env_steps": env_steps}
-                )
+                runs.save(run_dir, runner, {"chunk": chunk, "env_steps": env_steps})
                 last_good = env_steps
-            if plant_nan_after_chunk == chunk:  # test hook: poison the params
-                runner = runner._replace(
-                    agent=jax.tree.map(
-                        lambda x: (
-                            x * np.nan if np.issubdtype(x.dtype, np.floating) else x
-                        ),
-                        runner.agent,
-                    )
-                )
             if bar is not None:
                 bar.update(per_chunk)
                 bar.set_postfix(

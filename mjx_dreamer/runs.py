@@ -1,0 +1,154 @@
+"""A run's agents: who they are (specs, keys, training contexts) and the agent file.
+
+A run directory holds two states of its G agents, both written at every checkpoint:
+
+- ``agent.msgpack`` (AGENT_FILE): the network parameters (``AgentParams``, leaves
+  [G, ...]), all that evaluation and dreams read. Loading it builds only the agent.
+- ``checkpoint.msgpack`` (io.CHECKPOINT): the whole training state (optimiser states,
+  replay, env states, PRNG keys) that ``resume=`` continues from.
+
+Run directories written before the agent file existed hold only the checkpoint;
+``load_run`` then takes the parameters out of it (reading the whole file).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any, NamedTuple
+
+import jax
+import numpy as np
+
+import envs
+from envs.base import Env
+from mjx_dreamer import config as C
+from mjx_dreamer import io, sharding
+from mjx_dreamer.agent import Agent, AgentParams, acting_params, make_agent
+
+Array = jax.Array
+AGENT_FILE = "agent.msgpack"
+
+
+class AgentSpec(NamedTuple):
+    """Who one agent of a batch is: its training setting, seed label and context."""
+
+    setting: str  # default | single_0 | single_1 | dual | specific
+    seed: int
+    context: tuple[float, ...] | None  # the single context of setting=specific
+
+
+def agent_key(seed_label: int) -> Array:
+    """PRNG key of an agent, derived from its seed label alone (batch-independent)."""
+    return jax.random.PRNGKey(seed_label)
+
+
+def agent_specs(cfg: C.Config, space) -> list[AgentSpec]:
+    """Every agent of the batch, setting-major; `experts` expands to the expert set."""
+    specs = []
+    for setting in cfg.setting:
+        for seed in cfg.seeds:
+            if setting == "experts":  # the 20 unique expert contexts of the env
+                unique = list(
+                    dict.fromkeys(tuple(float(v) for v in c) for c in space.experts)
+                )
+                specs += [AgentSpec("specific", seed, c) for c in unique]
+            elif setting == "specific":
+                specs.append(AgentSpec(setting, seed, tuple(cfg.env.context)))
+            else:
+                specs.append(AgentSpec(setting, seed, None))
+    return specs
+
+
+def training_pools(cfg: C.Config, env: Env) -> tuple[np.ndarray, np.ndarray]:
+    """Keys [G, 2] and training contexts [G, P, C] of every agent of agent_specs."""
+    space = env.contexts
+    keys, pools = [], []
+    for spec in agent_specs(cfg, space):
+        k_ctx = jax.random.fold_in(agent_key(spec.seed), 1)
+        pool = space.sample_train(
+            k_ctx, spec.setting, cfg.env.num_contexts, spec.context
+        )
+        pools.append(np.asarray(space.validate(pool)))
+        keys.append(np.asarray(agent_key(spec.seed)))
+    return np.stack(keys), np.stack(pools)
+
+
+def make_env(cfg: C.Config) -> Env:
+    """The episodic env of a config."""
+    e = cfg.env
+    return envs.make(e.name, e.obs, e.dynamics, e.time_limit_terminal)
+
+
+def build_agent(cfg: C.Config, env: Env) -> Agent:
+    """The agent record of a config for this env's (static) sizes."""
+    return make_agent(
+        cfg, env.obs_size, env.action_size, env.discrete, env.pixels, env.contexts.dim
+    )
+
+
+def save(run_dir: str, runner, meta: dict) -> None:
+    """Write the checkpoint (whole runner) and the agent file of a batched runner.
+
+    Every process must call it (the agent shards are gathered); process 0 writes.
+    """
+    host = sharding.to_host(runner)
+    io.save_runner(run_dir, host, meta)
+    io.save_checkpoint(run_dir, acting_params(host.agent), meta, name=AGENT_FILE)
+
+
+def read_config(run_dir: str) -> C.Config:
+    """The Config of a run directory's config.json (CheckpointError if absent/corrupt)."""
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.isfile(path):
+        raise io.CheckpointError(f"{run_dir} is not a run directory (no config.json)")
+    try:
+        with open(path) as f:
+            return C.from_dict(json.load(f))
+    except (json.JSONDecodeError, TypeError) as e:
+        raise io.CheckpointError(f"corrupt config.json in {run_dir}: {e}") from None
+
+
+class Run(NamedTuple):
+    """A trained run as evaluation and dreams see it: the agent, not the trainer."""
+
+    cfg: C.Config
+    env: Env
+    agent: Agent
+    params: AgentParams  # leaves [G, ...] host arrays
+    specs: list[AgentSpec]
+    mesh: Any  # sharding.agent_mesh over the G agents, or None
+    meta: dict  # {"chunk", "env_steps", ...} of the save the parameters come from
+
+
+def load_run(run_dir: str) -> Run:
+    """Read a run directory's agent file (or, for an older run, its checkpoint)."""
+    cfg = read_config(run_dir)
+    env = make_env(cfg)
+    agent = build_agent(cfg, env)
+    specs = agent_specs(cfg, env.contexts)
+    if os.path.isfile(os.path.join(run_dir, AGENT_FILE)):
+        keys = np.stack([np.asarray(agent_key(s.seed)) for s in specs])
+        template = jax.eval_shape(
+            jax.vmap(lambda k: acting_params(agent.init(k))), keys
+        )
+        params, meta = io.load_checkpoint(run_dir, template, name=AGENT_FILE)
+    elif os.path.isfile(os.path.join(run_dir, io.CHECKPOINT)):
+        params, meta = _params_from_checkpoint(run_dir, cfg, env)
+    else:
+        raise io.CheckpointError(
+            f"no {AGENT_FILE} or {io.CHECKPOINT} in {run_dir}: the run has not "
+            "written its first checkpoint"
+        )
+    mesh = sharding.agent_mesh(len(specs), cfg.devices)
+    return Run(cfg, env, agent, params, specs, mesh, meta)
+
+
+def _params_from_checkpoint(run_dir: str, cfg: C.Config, env: Env):
+    """Older run dirs: the parameters out of the whole training checkpoint."""
+    from mjx_dreamer.train_loop import make_program  # its Runner shapes the file
+
+    program = make_program(cfg, env)
+    template = jax.eval_shape(program.init, *training_pools(cfg, env))
+    runner, meta = io.load_runner(run_dir, template)
+    return acting_params(runner.agent), meta
