@@ -22,7 +22,7 @@ from mjx_dreamer import config as C
 from mjx_dreamer import dreams, io, trainer
 from mjx_dreamer.agent import counterfactual_contexts, make_agent
 from mjx_dreamer.replay import Transition
-from mjx_dreamer.train_loop import AgentSpec
+from mjx_dreamer.runs import AgentSpec
 
 # debug preset: prefill 31 iterations x 4 envs = 124 steps, then one chunk of 2 x 4.
 RUN = [

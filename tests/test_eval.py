@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import run_cli
 
-from mjx_dreamer import eval_run, io, trainer
+from mjx_dreamer import eval_run, io, runs, trainer
 
 
 @pytest.fixture(scope="module")
@@ -87,14 +87,20 @@ def test_missing_and_corrupt_checkpoints_are_one_line_errors(run_dir, tmp_path):
 
     broken = tmp_path / "broken"
     shutil.copytree(run_dir, broken)
-    with open(broken / io.CHECKPOINT, "wb") as f:
-        f.write(b"\x00garbage")
+    for name in (runs.AGENT_FILE, io.CHECKPOINT):
+        with open(broken / name, "wb") as f:
+            f.write(b"\x00garbage")
     r = _eval_cli(str(broken), "episodes=1")
     assert r.returncode == 1 and "corrupt checkpoint" in r.stderr, r.stderr
+    assert runs.AGENT_FILE in r.stderr  # a damaged agent file is not skipped over
     assert len(r.stderr.strip().splitlines()) == 1
+    os.remove(broken / runs.AGENT_FILE)  # an older run: the checkpoint is read
+    r = _eval_cli(str(broken), "episodes=1")
+    assert r.returncode == 1 and "corrupt checkpoint" in r.stderr, r.stderr
+    assert io.CHECKPOINT in r.stderr and len(r.stderr.strip().splitlines()) == 1
     os.remove(broken / io.CHECKPOINT)
     r = _eval_cli(str(broken))
-    assert r.returncode == 1 and "no checkpoint" in r.stderr
+    assert r.returncode == 1 and "not written its first checkpoint" in r.stderr
     r = _eval_cli(str(run_dir), "episdes=3")
     assert r.returncode == 1 and "did you mean 'episodes'" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
@@ -116,7 +122,7 @@ def test_deterministic_policy_option(run_dir):
 def test_expert_set_is_twenty_contexts_per_seed():
     import envs
     from mjx_dreamer import config as C
-    from mjx_dreamer.train_loop import agent_specs
+    from mjx_dreamer.runs import agent_specs
 
     cfg = C.parse(
         ["env=walker", "mode=hidden", "setting=experts", "seeds=0,42,1337,13,71"]
@@ -132,19 +138,55 @@ def test_expert_set_is_twenty_contexts_per_seed():
 def test_sharded_evaluation_equals_one_device(run_dir):
     from mjx_dreamer.evaluate import make_evaluate
 
-    cfg, env, program, runner, _ = eval_run.load_run(run_dir)
-    assert program.mesh is not None and program.mesh.size == 2  # conftest: 2 devices
-    grid = np.asarray(env.contexts.grid()[0][:6], np.float32)
+    run = runs.load_run(run_dir)
+    assert run.mesh is not None and run.mesh.size == 2  # conftest: 2 devices
+    grid = np.asarray(run.env.contexts.grid()[0][:6], np.float32)
     contexts = np.broadcast_to(grid, (2, *grid.shape))
     keys = np.stack([np.asarray(jax.random.PRNGKey(s)) for s in (3, 4)])
     outs = [
         jax.device_get(
-            make_evaluate(env, program.agent, 2, steps=60, mesh=mesh)(
-                runner.agent, contexts, keys
+            make_evaluate(run.env, run.agent, 2, steps=60, mesh=mesh)(
+                run.params, contexts, keys
             )
         )
-        for mesh in (program.mesh, None)
+        for mesh in (run.mesh, None)
     ]
     np.testing.assert_array_equal(outs[0].lengths, outs[1].lengths)
     np.testing.assert_allclose(outs[0].returns, outs[1].returns, atol=1e-5)
     assert outs[0].lengths.shape == (2, 6, 2)
+
+
+def test_evaluation_reads_only_the_agent_file(run_dir, tmp_path, monkeypatch):
+    import shutil
+
+    from mjx_dreamer import train_loop
+
+    ckpt = os.path.getsize(os.path.join(run_dir, io.CHECKPOINT))
+    agent = os.path.getsize(os.path.join(run_dir, runs.AGENT_FILE))
+    # No optimiser moments, slow critic, replay or env states: a third or less.
+    assert agent < ckpt / 3, (agent, ckpt)
+    eval_run.evaluate_run(run_dir, episodes=2, seed=5)
+    want = _rows(run_dir)
+    only = tmp_path / "only-agent"
+    shutil.copytree(run_dir, only)
+    os.remove(only / io.CHECKPOINT)
+
+    def no_trainer(*a, **k):
+        raise AssertionError("evaluation built the training program")
+
+    monkeypatch.setattr(train_loop, "make_program", no_trainer)
+    eval_run.evaluate_run(str(only), episodes=2, seed=5)
+    assert _rows(only) == want
+
+
+def test_run_without_an_agent_file_loads_from_its_checkpoint(run_dir, tmp_path):
+    import shutil
+
+    old = tmp_path / "old"
+    shutil.copytree(run_dir, old)
+    os.remove(old / runs.AGENT_FILE)  # as written before the agent file existed
+    a, b = runs.load_run(run_dir), runs.load_run(str(old))
+    assert a.meta["env_steps"] == b.meta["env_steps"] == 164
+    # The checkpoint's agent is the one the agent file holds (written at one save).
+    for x, y in zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params), strict=True):
+        np.testing.assert_array_equal(x, y)
