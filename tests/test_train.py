@@ -12,7 +12,7 @@ import pytest
 from conftest import ROOT, run_cli
 
 from mjx_dreamer import config as C
-from mjx_dreamer import io, trainer
+from mjx_dreamer import io, runs, trainer
 
 # debug preset: prefill 15 + 64/4 = 31 iterations (124 steps); chunks of 10 iterations.
 BASE = [
@@ -27,9 +27,9 @@ BASE = [
 PREFILL, CHUNK = 124, 40
 
 
-def _train(tmp_path, name, extra, **kw):
+def _train(tmp_path, name, extra):
     cfg = trainer.resolve(BASE + [f"run_dir={tmp_path / name}"] + extra)
-    return trainer.train(cfg, **kw)
+    return trainer.train(cfg)
 
 
 def _leaves(run_dir):
@@ -48,7 +48,8 @@ def full_run(tmp_path_factory):
 
 def test_run_dir_contents_and_metrics(full_run):
     files = set(os.listdir(full_run))
-    assert {"config.json", "metrics.jsonl", io.CHECKPOINT, "tb"} <= files
+    assert {"config.json", "metrics.jsonl", io.CHECKPOINT, runs.AGENT_FILE} <= files
+    assert "tb" in files
     rows = io.read_jsonl(os.path.join(full_run, "metrics.jsonl"))
     assert [r["phase"] for r in rows] == ["prefill", "train", "train", "train"]
     assert rows[-1]["env_steps"] == PREFILL + 3 * CHUNK
@@ -151,11 +152,25 @@ def test_two_processes_equal_one_process(full_run, tmp_path):
     _assert_same_checkpoint(full_run, run)
 
 
-def test_planted_nan_stops_and_keeps_last_good_checkpoint(tmp_path):
+def test_planted_nan_stops_and_keeps_last_good_checkpoint(tmp_path, monkeypatch):
+    build = trainer.make_program
+
+    def poisoned(cfg, env):
+        # After chunk 1 is checkpointed, chunk 2 starts from NaN parameters.
+        program, calls = build(cfg, env), []
+
+        def train_chunk(runner):
+            calls.append(len(calls) + 1)
+            if len(calls) == 2:
+                nan = lambda x: x * np.nan if x.dtype.kind == "f" else x
+                runner = runner._replace(agent=jax.tree.map(nan, runner.agent))
+            return program.train_chunk(runner)
+
+        return program._replace(train_chunk=train_chunk)
+
+    monkeypatch.setattr(trainer, "make_program", poisoned)
     with pytest.raises(trainer.NonFiniteError, match="non-finite loss"):
-        _train(
-            tmp_path, "nan", [f"steps={PREFILL + 3 * CHUNK}"], plant_nan_after_chunk=1
-        )
+        _train(tmp_path, "nan", [f"steps={PREFILL + 3 * CHUNK}"])
     leaves, meta = _leaves(tmp_path / "nan")
     assert meta["chunk"] == 1
     assert all(np.isfinite(v).all() for v in leaves.values() if v.dtype.kind == "f")
