@@ -17,7 +17,6 @@ import numpy as np
 from flax import struct
 
 Array = jax.Array
-SETTINGS = ("default", "single_0", "single_1", "dual", "specific")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -139,7 +138,8 @@ class ContextSpace:
         if setting in ("single_0", "single_1"):
             d = int(setting[-1])
             return base.at[:, d].set(u[:, d])
-        raise ValueError(f"unknown setting {setting!r}; choose from {SETTINGS}")
+        # The names a user may give are config.SETTINGS (experts expands to specific).
+        raise ValueError(f"unknown setting {setting!r} for sample_train")
 
 
 class Physics(NamedTuple):

@@ -13,7 +13,6 @@ from fractions import Fraction
 from typing import Literal
 
 ENV_BUDGET = {"cartpole": 50_000, "walker": 500_000}
-SEED_LABELS = (0, 42, 1337, 13, 71, 1994, 1997, 908, 2102, 3)
 
 
 class ConfigError(ValueError):
@@ -84,10 +83,6 @@ class ModelConfig:
     def discount(self) -> float:
         return 1.0 - 1.0 / self.discount_horizon
 
-    @property
-    def feat_dim(self) -> int:
-        return self.deter + self.stoch * self.classes
-
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -149,41 +144,32 @@ class Config:
         return self.train.length - 1 + math.ceil(self.train.prefill / self.env.num_envs)
 
 
-PRESETS: dict[str, dict[str, object]] = {
+# Presets are overlays: each names only the fields it changes from its group's defaults
+# (the dataclass defaults above) and is applied before any key=value override.
+_TINY = dict(  # the small networks shared by the debug and cpu presets
+    deter=64,
+    hidden=64,
+    stoch=8,
+    classes=8,
+    enc_layers=2,
+    enc_units=64,
+    dec_layers=2,
+    dec_units=64,
+    head_units=64,
+    cnn_depth=8,
+)
+PRESETS: dict[str, dict[str, dict[str, object]]] = {
     "env": {
-        "cartpole": EnvConfig(name="cartpole"),
-        "walker": EnvConfig(name="walker"),
+        "cartpole": dict(name="cartpole"),
+        "walker": dict(name="walker"),
     },
     "model": {
-        "small": ModelConfig(),
-        # method.md section 15: every code path, tiny sizes, seconds on a CPU.
-        "debug": ModelConfig(
-            deter=64,
-            hidden=64,
-            stoch=8,
-            classes=8,
-            enc_layers=2,
-            enc_units=64,
-            dec_layers=2,
-            dec_units=64,
-            head_layers=1,
-            head_units=64,
-            cnn_depth=8,
-            horizon=5,
-        ),
+        "small": {},  # the authors' DreamerV3 "small": the defaults
+        # Every code path at tiny sizes: seconds on a CPU (tests).
+        "debug": _TINY | dict(head_layers=1, horizon=5),
         # CPU-sized but learning: the README's first command (minutes on 2 cores).
-        "cpu": ModelConfig(
-            deter=64,
-            hidden=64,
-            stoch=8,
-            classes=8,
-            enc_layers=2,
-            enc_units=64,
-            dec_layers=2,
-            dec_units=64,
-            head_layers=2,
-            head_units=64,
-            cnn_depth=8,
+        "cpu": _TINY
+        | dict(
             # ~3k updates instead of the paper's 25k: larger steps so it learns in minutes.
             model_lr=3e-4,
             actor_lr=1e-4,
@@ -198,8 +184,8 @@ PRESETS: dict[str, dict[str, object]] = {
         ),
     },
     "train": {
-        "paper": TrainConfig(),
-        "debug": TrainConfig(
+        "paper": {},  # the authors' batch, length, train ratio and budget
+        "debug": dict(
             batch=4,
             length=16,
             train_ratio=64.0,
@@ -208,7 +194,7 @@ PRESETS: dict[str, dict[str, object]] = {
             chunk_iters=50,
             steps=2_000,
         ),
-        "cpu": TrainConfig(
+        "cpu": dict(
             batch=8,
             length=32,
             train_ratio=128.0,  # measured best of 32 / 64 / 128 per wall second
@@ -218,10 +204,55 @@ PRESETS: dict[str, dict[str, object]] = {
         ),
     },
 }
-# Picking model=debug|cpu also picks the matching train preset unless train= is given.
-MODEL_TRAIN = {"debug": "debug", "cpu": "cpu"}
+# model=<name> also applies train=<MODEL_TRAIN[name]> unless train= is given: each
+# model preset trains with the batch, ratio and budget it was tuned for.
+MODEL_TRAIN = {"small": "paper", "debug": "debug", "cpu": "cpu"}
+PRESET_HELP = {
+    "model": {
+        "small": "the authors' DreamerV3 'small' (GRU 512, 32x32 latents); GPU runs",
+        "debug": "tiny networks, every code path in seconds on a CPU (tests)",
+        "cpu": "small networks, larger learning rates, 63 bins: learns in minutes on a CPU",
+    },
+    "train": {
+        "paper": "B x T = 16 x 64, train ratio 512, the paper's env-step budget",
+        "debug": "B x T = 4 x 16, train ratio 64, 2k env steps",
+        "cpu": "B x T = 8 x 32, train ratio 128, 12k env steps",
+    },
+}
+ENVS = {
+    "cartpole": "contextual CartPole: gravity, pole length; 2 discrete actions, 500 steps",
+    "walker": "contextual planar Walker: gravity, actuator strength; 6 continuous "
+    "actions, 1000 steps",
+}
+OBS = {
+    "features": "the state vector",
+    "pixels": "64 x 64 x 3 renders of the scene",
+}
+MODES = {
+    "default": "context hidden from the agent; trained on the default context only",
+    "hidden": "context hidden from the agent; trained on the sampled contexts",
+    "concat": "context appended to the encoder input and reconstructed by the decoder",
+    "crssm": "the paper's cRSSM: context fed to the RSSM's GRU input, decoder, reward, "
+    "continue, actor and critic",
+}
+# Training settings: which contexts an agent trains on (dim 0 is gravity; dim 1 is
+# CartPole's pole length or Walker's actuator strength).
+SETTINGS = {
+    "default": "the default context only",
+    "single_0": "env.num_contexts contexts, dim 0 sampled in its training range",
+    "single_1": "env.num_contexts contexts, dim 1 sampled in its training range",
+    "dual": "env.num_contexts contexts, both dims sampled",
+    "specific": "one context, given by env.context=<dim0>,<dim1>",
+    "experts": "one agent per expert context (20 per seed), each as specific",
+}
 # Short top-level spellings for common nested keys.
 ALIASES = {"obs": "env.obs", "steps": "train.steps", "seed": "seeds"}
+
+
+def did_you_mean(word: str, choices, cutoff: float = 0.6) -> str:
+    """'; did you mean 'x'?' for the closest of choices, or '' when none is close."""
+    hint = difflib.get_close_matches(word, list(choices), n=1, cutoff=cutoff)
+    return f"; did you mean {hint[0]!r}?" if hint else ""
 
 
 def _is_dc(tp) -> bool:
@@ -238,8 +269,7 @@ def _coerce(key: str, raw: str, tp):
     if origin is Literal:
         choices = typing.get_args(tp)
         if raw not in choices:
-            hint = difflib.get_close_matches(raw, choices, n=1)
-            extra = f"; did you mean {hint[0]!r}?" if hint else ""
+            extra = did_you_mean(raw, choices)
             raise ConfigError(f"{key}={raw!r} is not one of {list(choices)}{extra}")
         return raw
     if origin is tuple:
@@ -278,8 +308,7 @@ def parse_script_args(
         key, raw = arg.split("=", 1)
         key = key.removeprefix(prefix)
         if key not in keys:
-            hint = difflib.get_close_matches(key, keys, n=1)
-            extra = f"; did you mean {hint[0]!r}?" if hint else ""
+            extra = did_you_mean(key, keys)
             raise ConfigError(
                 f"unknown key {key!r}{extra} (see python {script} --help)"
             )
@@ -305,8 +334,7 @@ def all_keys(cls=Config, prefix: str = "") -> list[str]:
 
 
 def _unknown(key: str) -> ConfigError:
-    hint = difflib.get_close_matches(key, all_keys() + list(ALIASES), n=1, cutoff=0.5)
-    extra = f"; did you mean {hint[0]!r}?" if hint else ""
+    extra = did_you_mean(key, all_keys() + list(ALIASES), cutoff=0.5)
     return ConfigError(f"unknown config key {key!r}{extra} (see --help)")
 
 
@@ -350,14 +378,13 @@ def parse(argv: list[str], base: Config | None = None) -> Config:
             raise ConfigError(
                 f"{group}={name!r} is not a preset; choose from {list(PRESETS[group])}"
             )
-        cfg = dataclasses.replace(cfg, **{group: PRESETS[group][name]})
+        defaults = type(getattr(Config(), group))()
+        overlay = dataclasses.replace(defaults, **PRESETS[group][name])
+        cfg = dataclasses.replace(cfg, **{group: overlay})
     for key, raw in pairs:
         if key not in PRESETS:
             cfg = _set_leaf(cfg, key.split("."), raw, key)
     return validate(cfg)
-
-
-SETTING_NAMES = ("default", "single_0", "single_1", "dual", "specific", "experts")
 
 
 def iters_per_chunk(cfg: Config) -> int:
@@ -383,12 +410,9 @@ def steps_written(cfg: Config) -> int:
 def validate(cfg: Config) -> Config:
     """Cross-field checks; mode=default means the default context only."""
     for s in cfg.setting:
-        if s not in SETTING_NAMES:
-            hint = difflib.get_close_matches(s, SETTING_NAMES, n=1)
-            extra = f"; did you mean {hint[0]!r}?" if hint else ""
-            raise ConfigError(
-                f"setting={s!r} is not one of {list(SETTING_NAMES)}{extra}"
-            )
+        if s not in SETTINGS:
+            extra = did_you_mean(s, SETTINGS)
+            raise ConfigError(f"setting={s!r} is not one of {list(SETTINGS)}{extra}")
     if cfg.mode == "default":
         if set(cfg.setting) - {"default", "dual"}:
             raise ConfigError(
@@ -453,24 +477,115 @@ def dumps(cfg: Config) -> str:
     return json.dumps(to_dict(cfg), indent=2, sort_keys=True)
 
 
+KEY_HELP = {
+    "env.name": "environment (env= is the preset that sets it; above)",
+    "env.obs": "observations (alias obs; above)",
+    "env.num_envs": "parallel envs per agent",
+    "env.time_limit_terminal": "the time-limit step counts as terminal (as the authors ran)",
+    "env.dynamics": "CartPole only: our MJCF model (mjx) or CARL's analytic step (carl)",
+    "env.num_contexts": "training contexts sampled per seed (sampled settings)",
+    "env.context": "the context of setting=specific, e.g. 9.8,0.5 (physical units)",
+    "model.deter": "GRU (deterministic state) units of the RSSM",
+    "model.hidden": "hidden units of the RSSM's input and prior / posterior layers",
+    "model.stoch": "stochastic latents of the RSSM",
+    "model.classes": "classes per stochastic latent",
+    "model.enc_layers": "vector encoder MLP layers",
+    "model.enc_units": "vector encoder MLP units",
+    "model.dec_layers": "vector decoder MLP layers",
+    "model.dec_units": "vector decoder MLP units",
+    "model.head_layers": "MLP layers of the reward, continue, actor and critic heads",
+    "model.head_units": "MLP units of those heads",
+    "model.cnn_depth": "channels of the first image encoder / last decoder layer",
+    "model.bins": "twohot bins of the reward and critic heads",
+    "model.unimix": "uniform mix into the latent and discrete action distributions",
+    "model.free_bits": "KL free bits (nats, on the KL summed over latents)",
+    "model.dyn_scale": "loss scale of the dynamics KL (trains the prior)",
+    "model.rep_scale": "loss scale of the representation KL (trains the posterior)",
+    "model.horizon": "imagination steps per update",
+    "model.discount_horizon": "1 / (1 - discount)",
+    "model.lam": "lambda of the lambda-returns",
+    "model.actor_entropy": "actor entropy bonus",
+    "model.actor_min_std": "continuous actions: lowest std",
+    "model.actor_max_std": "continuous actions: highest std",
+    "model.slow_critic_fraction": "EMA fraction of the slow critic per update",
+    "model.slow_critic_reg": "weight of the critic's loss towards the slow critic",
+    "model.retnorm_decay": "EMA decay of the return percentiles",
+    "model.retnorm_limit": "returns are divided by max(limit, P_hi - P_lo)",
+    "model.retnorm_lo": "lower return percentile",
+    "model.retnorm_hi": "upper return percentile",
+    "model.model_lr": "world model Adam learning rate",
+    "model.model_eps": "world model Adam epsilon",
+    "model.model_clip": "world model gradient global-norm clip",
+    "model.actor_lr": "actor Adam learning rate",
+    "model.actor_eps": "actor Adam epsilon",
+    "model.actor_clip": "actor gradient global-norm clip",
+    "model.critic_lr": "critic Adam learning rate",
+    "model.critic_eps": "critic Adam epsilon",
+    "model.critic_clip": "critic gradient global-norm clip",
+    "model.compute_dtype": "dtype of the network matmuls (parameters stay float32)",
+    "model.scan_unroll": "steps per loop iteration of the RSSM scans (same math)",
+    "model.counterfactual_fraction": "crssm: share of imagination starts in sampled contexts",
+    "train.steps": "env steps per agent; 0 = the paper's budget (50k CartPole, 500k Walker)",
+    "train.batch": "replay windows per update (B)",
+    "train.length": "steps per replay window (T)",
+    "train.train_ratio": "replayed steps per env step",
+    "train.replay_capacity": "replay rows per agent; 0 = every row the run writes",
+    "train.prefill": "replay windows of random-policy data before learning",
+    "train.chunk_iters": "env iterations per jitted chunk (one log line each)",
+    "train.checkpoint_every": "chunks between checkpoints",
+    "train.deterministic_eval": "dream.py acts with the actor's mode by default",
+    "mode": "how the agent sees the context (above)",
+    "setting": "training setting(s), comma-separated, each with every seed (above)",
+    "seeds": "seed labels, comma-separated (alias seed): one agent each",
+    "devices": "devices the agent axis is split over; 0 = all visible",
+    "run_dir": "run directory; empty = runs/<env>-<obs>-<mode>-<settings>-s<seeds>-<time>",
+    "resume": "continue the run in this directory (only steps may grow)",
+    "progress": "progress bar on stderr",
+    "evaluate": "after training, evaluate on the 84-context grid (50 episodes)",
+}
+
+
+def _choices(tp) -> tuple | None:
+    return typing.get_args(tp) if typing.get_origin(tp) is Literal else None
+
+
 def help_text() -> str:
-    """--help listing of every key with its default."""
+    """--help: presets, the choices of env / obs / mode / setting, every key's meaning."""
     lines = [
         "usage: python train.py [key=value ...]",
         "",
-        "presets: " + "; ".join(f"{g}={'|'.join(p)}" for g, p in PRESETS.items()),
-        "  (model=debug|cpu also picks train=debug|cpu unless train= is given)",
-        "aliases: " + ", ".join(f"{a} -> {b}" for a, b in ALIASES.items()),
-        "",
+        "presets (overlays on the defaults, applied before the key=value overrides):",
+        f"  env={'|'.join(PRESETS['env'])}",
     ]
+    for group, names in PRESET_HELP.items():
+        for name, text in names.items():
+            also = f"; also train={MODEL_TRAIN[name]}" if group == "model" else ""
+            lines.append(f"  {group}={name:8s} {text}{also}")
+    lines += ["  (model= picks its train= preset unless train= is given)", ""]
+    lines += ["env (contexts: gravity and one more dim each):"]
+    lines += [f"  {k:9s} {v}" for k, v in ENVS.items()]
+    lines += ["obs:"]
+    lines += [f"  {k:9s} {v}" for k, v in OBS.items()]
+    lines += ["mode (how the agent sees the context):"]
+    lines += [f"  {k:9s} {v}" for k, v in MODES.items()]
+    lines += ["setting (contexts an agent trains on; dim 0 gravity, dim 1 CartPole's"]
+    lines += ["  pole length or Walker's actuator strength):"]
+    lines += [f"  {k:9s} {v}" for k, v in SETTINGS.items()]
+    lines += ["aliases: " + ", ".join(f"{a} -> {b}" for a, b in ALIASES.items()), ""]
+    lines += ["keys (default, meaning):"]
 
     def walk(obj, prefix):
+        hints = _hints(type(obj))
         for f in dataclasses.fields(obj):
-            v = getattr(obj, f.name)
+            v, key = getattr(obj, f.name), prefix + f.name
             if dataclasses.is_dataclass(v):
-                walk(v, prefix + f.name + ".")
-            else:
-                lines.append(f"  {prefix + f.name:32s} {v!r}")
+                walk(v, key + ".")
+                continue
+            text = KEY_HELP[key]
+            choices = _choices(hints[f.name])
+            if choices and key not in ("mode", "env.name", "env.obs"):
+                text += f" [{'|'.join(choices)}]"
+            lines.append(f"  {key:30s} {v!r:12s} {text}")
 
     walk(Config(), "")
     return "\n".join(lines)

@@ -97,3 +97,43 @@ def test_help_lists_every_key():
     text = C.help_text()
     for key in ("env.obs", "model.deter", "train.train_ratio", "mode", "seeds"):
         assert key in text
+
+
+def test_presets_are_overlays_of_the_defaults():
+    # Each preset names only what it changes; the rest are the group's defaults.
+    for group, presets in C.PRESETS.items():
+        defaults = type(getattr(C.Config(), group))()
+        for name, overlay in presets.items():
+            got = getattr(C.parse([f"{group}={name}"]), group)
+            for f in C.dataclasses.fields(defaults):
+                want = overlay.get(f.name, getattr(defaults, f.name))
+                assert getattr(got, f.name) == want, (group, name, f.name)
+    cpu = C.parse(["model=cpu"])
+    assert (cpu.model.deter, cpu.model.bins, cpu.model.critic_lr) == (64, 63, 3e-4)
+    assert (cpu.model.head_layers, cpu.model.horizon) == (2, 15)  # defaults kept
+    assert (cpu.train.batch, cpu.train.steps) == (8, 12_000)  # model= picks train=
+    assert C.parse(["model=small"]).train == C.TrainConfig()
+    # A model preset's train preset is named next to it, and every name exists.
+    assert set(C.MODEL_TRAIN) == set(C.PRESETS["model"])
+    assert set(C.MODEL_TRAIN.values()) <= set(C.PRESETS["train"])
+
+
+def test_help_explains_every_key_and_the_choices():
+    text = C.help_text()
+    # Every key has a meaning (help_text would raise KeyError otherwise) and is listed.
+    assert set(C.KEY_HELP) == {
+        k for k in C.all_keys() if k not in ("env", "model", "train")
+    }
+    for key in C.KEY_HELP:
+        assert f"  {key} " in text, key
+    for choice in (*C.MODES, *C.SETTINGS, *C.ENVS, *C.OBS):
+        assert f"  {choice} " in text, choice
+    crssm = next(line for line in text.splitlines() if line.startswith("  crssm "))
+    assert "GRU" in crssm and "continue" in crssm
+    assert "model=cpu" in text and "also train=cpu" in text
+    assert "[float32|bfloat16]" in text  # a Literal key lists its values
+
+
+def test_did_you_mean_is_one_helper():
+    assert C.did_you_mean("crsm", C.MODES) == "; did you mean 'crssm'?"
+    assert C.did_you_mean("zzz", C.MODES) == ""
