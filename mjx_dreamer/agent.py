@@ -77,11 +77,6 @@ class Agent(NamedTuple):
     behavior: Behavior
 
 
-def _global_norm(tree: Any) -> Array:
-    """sqrt of the sum of squares of every leaf (for the grad-norm metrics)."""
-    return jnp.sqrt(sum(jnp.sum(jnp.square(x)) for x in jax.tree.leaves(tree)))
-
-
 def _optimizer(lr: float, eps: float, clip: float) -> optax.GradientTransformation:
     """Global-norm clip, then plain Adam (eps outside the sqrt), no schedule."""
     return optax.chain(optax.clip_by_global_norm(clip), optax.adam(lr, eps=eps))
@@ -187,7 +182,7 @@ def make_agent(
         k_wm, k_imag = jax.random.split(key)
         wm_grad = jax.value_and_grad(wm.loss, has_aux=True)
         (_, (post, metrics)), grads = wm_grad(state.wm, batch, k_wm)
-        metrics["wm/grad_norm"] = _global_norm(grads)
+        metrics["wm/grad_norm"] = optax.tree.norm(grads)
         upd, wm_opt = wm_tx.update(grads, state.wm_opt, state.wm)
         wm_params = optax.apply_updates(state.wm, upd)
 
@@ -209,13 +204,13 @@ def make_agent(
         (_, (traj, ret, lo, hi, a_metrics)), grads = actor_grad(
             state.actor, wm_params, state.critic, *args
         )
-        a_metrics["actor/grad_norm"] = _global_norm(grads)
+        a_metrics["actor/grad_norm"] = optax.tree.norm(grads)
         upd, actor_opt = actor_tx.update(grads, state.actor_opt, state.actor)
         actor = optax.apply_updates(state.actor, upd)
 
         critic_grad = jax.value_and_grad(beh.critic_loss, has_aux=True)
         (_, c_metrics), grads = critic_grad(state.critic, state.slow_critic, traj, ret)
-        c_metrics["critic/grad_norm"] = _global_norm(grads)
+        c_metrics["critic/grad_norm"] = optax.tree.norm(grads)
         upd, critic_opt = critic_tx.update(grads, state.critic_opt, state.critic)
         critic = optax.apply_updates(state.critic, upd)
 

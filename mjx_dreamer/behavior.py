@@ -15,9 +15,9 @@ import jax.numpy as jnp
 
 from mjx_dreamer import dists
 from mjx_dreamer.config import Config
-from mjx_dreamer.nets import MLP, Linear
+from mjx_dreamer.nets import MLP, Head, Linear
 from mjx_dreamer.rssm import RSSMState
-from mjx_dreamer.world_model import Head, WorldModel
+from mjx_dreamer.world_model import WorldModel
 
 Array = jax.Array
 Params = Any

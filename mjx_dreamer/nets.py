@@ -207,3 +207,18 @@ class ImageDecoder(nn.Module):
             x = jax.nn.silu(layer_norm(x))
         x = Upsample(3, 1.0, self.dtype)(x).astype(jnp.float32)
         return x.reshape(lead + x.shape[1:]) + 0.5
+
+
+class Head(nn.Module):
+    """MLP -> Linear(``out``) with ``outscale`` init; [..., F] -> [..., out] f32."""
+
+    layers: int
+    units: int
+    out: int
+    outscale: float
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, feat: Array) -> Array:
+        h = MLP(self.layers, self.units, self.dtype)(feat)
+        return Linear(self.out, self.outscale, self.dtype)(h)

@@ -17,7 +17,15 @@ import jax.numpy as jnp
 from mjx_dreamer import dists
 from mjx_dreamer import rssm as rssm_lib
 from mjx_dreamer.config import Config
-from mjx_dreamer.nets import MLP, ConvEncoder, ImageDecoder, Linear, symexp, symlog
+from mjx_dreamer.nets import (
+    MLP,
+    ConvEncoder,
+    Head,
+    ImageDecoder,
+    Linear,
+    symexp,
+    symlog,
+)
 from mjx_dreamer.replay import Transition
 from mjx_dreamer.rssm import (
     RSSM,
@@ -72,21 +80,6 @@ class Decoder(nn.Module):
         return out
 
 
-class Head(nn.Module):
-    """MLP -> Linear(``out``) with ``outscale`` init; [..., F] -> [..., out] f32."""
-
-    layers: int
-    units: int
-    out: int
-    outscale: float
-    dtype: Any = jnp.float32
-
-    @nn.compact
-    def __call__(self, feat: Array) -> Array:
-        h = MLP(self.layers, self.units, self.dtype)(feat)
-        return Linear(self.out, self.outscale, self.dtype)(h)
-
-
 class WorldModel(NamedTuple):
     """Record of pure world-model functions (batch-major [B, T] at the public edge)."""
 
@@ -98,11 +91,22 @@ class WorldModel(NamedTuple):
     features: Callable  # (state, context) -> [..., F]
     reward: Callable  # (params, state, context) -> mean reward [...]
     cont: Callable  # (params, state, context) -> mode of the continue flag [...]
+    cont_logit: Callable  # (params, state, context) -> logit of the continue flag [...]
     decode: Callable  # (params, state, context) -> {key: mean prediction}
     observe: Callable  # (params, batch [B, T], key) -> post [B, T, ...]
     imagine: Callable  # (params, start [M], policy, context [M, C], horizon, key)
     imagine_with_actions: Callable  # (params, start [B], actions [H, B, A], c, key)
     loss: Callable  # (params, batch [B, T], key) -> (loss, (post [B, T], metrics))
+
+
+def weighted_loss(losses: dict[str, Array], scales: dict[str, float]) -> Array:
+    """Mean of sum_k scales[k] * losses[k] [T, B]; every loss needs its own scale."""
+    # As DreamerV3 asserts: a loss without a scale is an error, not a silent 1.
+    if losses.keys() != scales.keys():
+        raise ValueError(
+            f"world-model losses {sorted(losses)} do not match the scales {sorted(scales)}"
+        )
+    return sum(scales[k] * v for k, v in losses.items()).mean()
 
 
 def _time_major(x: Array) -> Array:
@@ -121,6 +125,9 @@ def make_world_model(
     dummy = (jnp.zeros((1, obs_size)), dummy_img, jnp.zeros((1, C)))
     shapes = decoder_targets(*dummy, mode, pixels)
     vec_keys = tuple((k, v.shape[-1]) for k, v in shapes.items() if k != "image")
+    # One scale per loss term: the decoder's targets, reward, continue, the two KLs.
+    scales = dict.fromkeys(shapes, 1.0) | dict(reward=1.0, cont=1.0)
+    scales |= dict(dyn=m.dyn_scale, rep=m.rep_scale)
 
     encoder = Encoder(m.enc_layers, m.enc_units, m.cnn_depth, dtype)
     rssm = RSSM(m.deter, m.hidden, m.stoch, m.classes, m.unimix, mode, dtype)
@@ -242,8 +249,7 @@ def make_world_model(
         rep = dists.cat_kl(post.logit, sg(prior.logit))
         losses["dyn"] = jnp.maximum(m.free_bits, dyn)
         losses["rep"] = jnp.maximum(m.free_bits, rep)
-        scales = {"dyn": m.dyn_scale, "rep": m.rep_scale}
-        total = sum(scales.get(k, 1.0) * v for k, v in losses.items()).mean()
+        total = weighted_loss(losses, scales)
         metrics = {f"wm/loss_{k}": v.mean() for k, v in losses.items()}
         metrics["wm/loss"] = total
         metrics["wm/kl"] = kl.mean()
@@ -261,6 +267,7 @@ def make_world_model(
         features=features,
         reward=reward,
         cont=cont,
+        cont_logit=cont_logit,
         decode=decode,
         observe=observe,
         imagine=imagine,

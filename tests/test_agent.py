@@ -170,21 +170,34 @@ def test_is_first_resets_to_learned_initial_state():
 
 
 def _context_outputs(agent, state, context, key):
-    """Outputs of every network for a fixed latent under one context [B, C]."""
+    """Outputs of every network under one context [B, C]; the heads read a fixed latent.
+
+    The heads get the same latent whatever the context (not the prior, which reads the
+    context in crssm), so a head differs between contexts only if it reads c itself.
+    """
     wm, beh = agent.wm, agent.behavior
     B, (n_obs, A) = context.shape[0], SIZES["discrete"]
-    ks = jax.random.split(key, 4)
+    ks = jax.random.split(key, 5)
     latent = wm.initial(state.wm, B)
-    latent = latent._replace(deter=jax.random.normal(ks[0], latent.deter.shape))
+    latent = latent._replace(
+        deter=jax.random.normal(ks[0], latent.deter.shape),
+        stoch=jax.nn.one_hot(
+            jax.random.randint(
+                ks[4], latent.stoch.shape[:-1], 0, latent.stoch.shape[-1]
+            ),
+            latent.stoch.shape[-1],
+        ),
+    )
     action = jax.nn.one_hot(jax.random.randint(ks[1], (B,), 0, A), A)
     prior = wm.img_step(state.wm, latent, action, context, ks[2])
-    feat = wm.features(prior, context)
+    feat = wm.features(latent, context)
     obs = jax.random.normal(ks[3], (B, n_obs))
     return {
         "prior": prior,
-        "decoder": wm.decode(state.wm, prior, context),
-        "reward": wm.reward(state.wm, prior, context),
-        "cont_logit": agent.wm.cont(state.wm, prior, context),
+        "decoder": wm.decode(state.wm, latent, context),
+        "reward": wm.reward(state.wm, latent, context),
+        # The logit, not the 0/1 mode: the mode rarely flips when the context changes.
+        "cont_logit": wm.cont_logit(state.wm, latent, context),
         "actor": beh.policy(state.actor, feat).logits,
         "critic": beh.value(state.critic, feat),
         "encoder": wm.embed(state.wm, obs, jnp.zeros((B, 0)), context),
@@ -203,7 +216,7 @@ def test_which_networks_read_the_context(mode):
         "default": set(),
         "hidden": set(),
         "concat": {"encoder", "decoder"},  # decoder: its extra context output only
-        "crssm": {"prior", "decoder", "reward", "actor", "critic"},
+        "crssm": {"prior", "decoder", "reward", "cont_logit", "actor", "critic"},
     }[mode]
     for name in out1:
         if name == "decoder" and mode == "concat":
@@ -354,3 +367,14 @@ def test_bfloat16_compute_keeps_float32_params_and_the_same_losses():
         for a, b in zip(jax.tree.leaves(new.wm), jax.tree.leaves(state.wm), strict=True)
     ]
     assert max(moved) > 0
+
+
+def test_world_model_loss_needs_a_scale_for_every_term():
+    from mjx_dreamer.world_model import weighted_loss
+
+    losses = {"obs": jnp.ones((2, 3)), "dyn": 2.0 * jnp.ones((2, 3))}
+    assert float(weighted_loss(losses, {"obs": 1.0, "dyn": 0.5})) == 2.0
+    with pytest.raises(ValueError, match="do not match the scales"):
+        weighted_loss(losses, {"dyn": 0.5})  # a missing scale is not taken as 1
+    with pytest.raises(ValueError, match="do not match the scales"):
+        weighted_loss(losses, {"obs": 1.0, "dyn": 0.5, "image": 1.0})
