@@ -1,6 +1,6 @@
 """Benchmark: batched MJX Walker / CartPole control steps/s vs C MuJoCo, renderer images/s.
 
-Usage (repo root): python bench/envs.py --batches 16,64,256,1024,4096,8192 --steps 100
+Usage (repo root): python -m bench.envs --batches 16,64,256,1024,4096,8192 --steps 100
 
 Prints a table and writes bench/results/envs-<platform>-<date>.json. Compile time is
 measured separately (lower + compile) from the steady state (median of --repeats
@@ -19,7 +19,6 @@ import sys
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402

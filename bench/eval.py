@@ -1,6 +1,6 @@
 """Wall time of the zero-shot grid (84 contexts x E episodes x full episodes) for G agents.
 
-    python bench/eval.py --env walker --agents 1,10 --episodes 50 [key=value ...]
+    python -m bench.eval --env walker --agents 1,10 --episodes 50 [key=value ...]
 
 Agents are freshly initialised (the policy's compute does not depend on training).
 Prints a table and writes bench/results/eval-<platform>-<date>.json.
@@ -10,19 +10,16 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import jax
+import numpy as np
 
-import jax  # noqa: E402
-import numpy as np  # noqa: E402
-
-import envs  # noqa: E402
-from bench.common import write_result  # noqa: E402
-from mjx_dreamer import config as C  # noqa: E402
-from mjx_dreamer.agent import make_agent  # noqa: E402
-from mjx_dreamer.evaluate import make_evaluate  # noqa: E402
+import envs
+from bench.common import write_result
+from mjx_dreamer import config as C
+from mjx_dreamer.agent import make_agent
+from mjx_dreamer.evaluate import make_evaluate
 
 
 def measure(cfg: C.Config, env, agents: int, episodes: int, steps: int | None) -> dict:

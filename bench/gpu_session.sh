@@ -24,22 +24,22 @@ python3 -c "import jax; print(jax.__version__, jax.devices())"
 for step in "$@"; do
   echo "=== $step $(date +%T)"
   case "$step" in
-    envs) timeout 170 python3 bench/envs.py --envs walker,cartpole --batches 256,8192 --steps 20 \
+    envs) timeout 170 python3 -m bench.envs --envs walker,cartpole --batches 256,8192 --steps 20 \
             --modes env --repeats 2 --out "$OUT" ;;
-    train) timeout 280 python3 bench/train.py --agents 1,10,40 --chunks 2 --suffix=-paper --out "$OUT" ;;
-    trainbf16) timeout 240 python3 bench/train.py --agents 1,40 --chunks 2 --suffix=-paper-bf16 --out "$OUT" \
+    train) timeout 280 python3 -m bench.train --agents 1,10,40 --chunks 2 --suffix=-paper --out "$OUT" ;;
+    trainbf16) timeout 240 python3 -m bench.train --agents 1,40 --chunks 2 --suffix=-paper-bf16 --out "$OUT" \
             model.compute_dtype=bfloat16 ;;
-    profile) timeout 400 python3 bench/profile_update.py --agents 1,40 --out "$OUT" ;;  # why 40 agents cost 12x
-    trainw) timeout 240 python3 bench/train.py --agents 1,10 --chunks 2 --suffix=-walker --out "$OUT" env=walker ;;
-    eval) timeout 200 python3 bench/eval.py --env walker --agents 1,10 --episodes 50 --out "$OUT" ;;
+    profile) timeout 400 python3 -m bench.profile_update --agents 1,40 --out "$OUT" ;;  # why 40 agents cost 12x
+    trainw) timeout 240 python3 -m bench.train --agents 1,10 --chunks 2 --suffix=-walker --out "$OUT" env=walker ;;
+    eval) timeout 200 python3 -m bench.eval --env walker --agents 1,10 --episodes 50 --out "$OUT" ;;
     ab:*) IFS=: read -r _ suf ovr <<<"$step"
-      timeout 200 python3 bench/train.py --agents 1,40 --chunks 2 --no-flops \
+      timeout 200 python3 -m bench.train --agents 1,40 --chunks 2 --no-flops \
         --suffix="-ab$suf" --out "$OUT" ${ovr//+/ } ;;
     old:*) IFS=: read -r _ suf ovr <<<"$step"
-      (cd .old && PYTHONPATH=/tmp/site:$PWD timeout 200 python3 bench/train.py \
+      (cd .old && PYTHONPATH=/tmp/site:$PWD timeout 200 python3 -m bench.train \
         --agents 1,40 --chunks 2 --no-flops --suffix="-ab$suf" --out "$OUT" ${ovr//+/ }) ;;
     trace:*) IFS=: read -r _ g ovr <<<"$step"  # kernel time by name / class, G agents
-      timeout 240 python3 bench/trace_update.py --agents "$g" --suffix="-$g" --out "$OUT" \
+      timeout 240 python3 -m bench.trace_update --agents "$g" --suffix="-$g" --out "$OUT" \
         ${ovr//+/ } ;;
     bgcart:*|bgwalker:*) ovr="${step#*:}"
       if [ "${step%%:*}" = bgcart ]; then run="env=cartpole mode=hidden setting=dual seeds=0,42"
@@ -49,7 +49,7 @@ for step in "$@"; do
       echo $! >$bg.pid ;;
     watch:*) IFS=: read -r _ end target <<<"$step"
       while kill -0 "$(cat $bg.pid)" 2>/dev/null && [ $SECONDS -lt "$end" ]; do
-        [ -n "$target" ] && python3 bench/hit.py $bg/metrics.jsonl "$target" && break
+        [ -n "$target" ] && python3 -m bench.hit $bg/metrics.jsonl "$target" && break
         # Copied as it grows: a call cut short by the device budget still brings it back.
         cp $bg/metrics.jsonl "$OUT/bg-metrics.jsonl" 2>/dev/null; sleep 5; done
       kill -0 "$(cat $bg.pid)" 2>/dev/null && echo "still running" || echo "run ended"

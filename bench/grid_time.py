@@ -1,6 +1,6 @@
 """How long the paper's whole grid takes on one GPU: at a measured speed and at the FLOP floor.
 
-    python bench/grid_time.py --measured bench/results/train-paper-gpu-2026-12-15.json
+    python -m bench.grid_time --measured bench/results/train-paper-gpu-2026-12-15.json
 
 Counts one paper-config update's FLOPs (XLA cost analysis on the CPU backend, which
 multiplies scan bodies by their trip counts) for CartPole / Walker x features / pixels,
@@ -17,17 +17,15 @@ import argparse
 import dataclasses
 import json
 import os
-import sys
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import jax
 
-import jax  # noqa: E402
-
-import envs  # noqa: E402
-from bench.common import write_result  # noqa: E402
-from bench.train import PEAK_TFLOPS, update_flops  # noqa: E402
-from mjx_dreamer import config as C  # noqa: E402
-from mjx_dreamer.train_loop import make_program, training_pools  # noqa: E402
+import envs
+from bench.common import write_result
+from bench.train import PEAK_TFLOPS, update_flops
+from mjx_dreamer import config as C
+from mjx_dreamer.runs import training_pools
+from mjx_dreamer.train_loop import make_program
 
 MAIN_RUNS = 100  # (1 default + 3 settings x 3 modes) x 10 seeds, per task and modality
 EXPERT_RUNS = 21 * 5  # featurized only

@@ -1,6 +1,6 @@
 """Exit 0 once every agent's chunk return in a run's metrics.jsonl has reached a target.
 
-usage: python bench/hit.py <metrics.jsonl> <target>   (prints the env steps of each first hit)
+usage: python -m bench.hit <metrics.jsonl> <target>   (prints the env steps of each first hit)
 """
 
 import json

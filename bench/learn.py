@@ -1,6 +1,6 @@
 """Return against wall time for several presets: each runs train.py for a wall budget.
 
-    python bench/learn.py --name cartpole-cpu --minutes 10 --target 475 \
+    python -m bench.learn --name cartpole-cpu --minutes 10 --target 475 \
         --preset "cpu: env=cartpole mode=default setting=default model=cpu steps=60000" \
         --preset "..."
 
@@ -19,7 +19,6 @@ import sys
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
 
 from bench.common import write_result  # noqa: E402
 from mjx_dreamer import io  # noqa: E402

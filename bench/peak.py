@@ -1,6 +1,6 @@
 """Dense-matmul throughput of this machine's JAX backend: the ceiling the update's FLOPs meet.
 
-    python bench/peak.py [--sizes 64,256,1024,2048] [--batch 10]
+    python -m bench.peak [--sizes 64,256,1024,2048] [--batch 10]
 
 Times f32 matmuls (and a batch of --batch independent 64-wide ones, the shape a vmapped
 small agent produces) and reports GFLOP/s; writes bench/results/peak-<platform>-<date>.json.
@@ -10,11 +10,9 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
 
 from bench.common import write_result  # noqa: E402
 

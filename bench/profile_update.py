@@ -1,6 +1,6 @@
 """Where one training update's time goes: world model, imagination, heads, actor-critic.
 
-    python bench/profile_update.py --agents 1,10 [key=value ...]
+    python -m bench.profile_update --agents 1,10 [key=value ...]
 
 Times, for G vmapped agents (after compile): the replay sample, the posterior scan, the
 world-model loss + gradient, the imagination rollout alone and with its reward /
@@ -13,14 +13,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
-import sys
 import time
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from mjx_dreamer.sharding import use_host_devices  # noqa: E402
+from mjx_dreamer.sharding import use_host_devices
 
 use_host_devices()
 import jax  # noqa: E402
@@ -31,8 +28,9 @@ from bench.common import write_result  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
 from mjx_dreamer import dists  # noqa: E402
 from mjx_dreamer import replay as rb  # noqa: E402
+from mjx_dreamer.runs import training_pools  # noqa: E402
 from mjx_dreamer.sharding import over_agents  # noqa: E402
-from mjx_dreamer.train_loop import make_program, training_pools  # noqa: E402
+from mjx_dreamer.train_loop import make_program  # noqa: E402
 
 
 def timeit(fn, *args, repeats: int) -> float:

@@ -1,6 +1,6 @@
 """Which device kernels one training update of G vmapped agents spends its time in.
 
-    python bench/trace_update.py --agents 40 [key=value ...]
+    python -m bench.trace_update --agents 40 [key=value ...]
 
 Traces a few updates with the JAX profiler, then sums the device-side events of the
 trace by kernel name and by a coarse class (matmul, fusion, copy, rng, ...). Prints the
@@ -16,12 +16,9 @@ import glob
 import gzip
 import json
 import os
-import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from mjx_dreamer.sharding import use_host_devices  # noqa: E402
+from mjx_dreamer.sharding import use_host_devices
 
 use_host_devices()
 import jax  # noqa: E402

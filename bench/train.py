@@ -1,6 +1,6 @@
 """Training throughput: updates/s and env steps/s for 1..G vmapped agents, and update FLOPs.
 
-    python bench/train.py --agents 1,10,40 [key=value ...]      # config overrides as train.py
+    python -m bench.train --agents 1,10,40 [key=value ...]      # config overrides as train.py
 
 Prints a table and writes bench/results/train-<platform>-<date>.json.
 """
@@ -10,12 +10,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
-import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from mjx_dreamer.sharding import use_host_devices  # noqa: E402
+from mjx_dreamer.sharding import use_host_devices
 
 use_host_devices()  # before jax: on a CPU, one XLA device per core
 import jax  # noqa: E402
@@ -26,7 +23,8 @@ from bench.common import write_result  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
 from mjx_dreamer import replay as rb  # noqa: E402
 from mjx_dreamer.config import iters_per_chunk  # noqa: E402
-from mjx_dreamer.train_loop import make_program, training_pools  # noqa: E402
+from mjx_dreamer.runs import training_pools  # noqa: E402
+from mjx_dreamer.train_loop import make_program  # noqa: E402
 
 # Dense bf16 / tf32 / fp32 peaks of the cards we may get (fraction-of-peak columns).
 # JAX's default matmul precision runs fp32 matmuls on the TF32 tensor cores there.
