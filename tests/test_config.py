@@ -3,6 +3,7 @@
 import pytest
 
 from mjx_dreamer import config as C
+from mjx_dreamer import config_help
 
 
 def test_defaults_are_the_paper_config():
@@ -119,14 +120,15 @@ def test_presets_are_overlays_of_the_defaults():
 
 
 def test_help_explains_every_key_and_the_choices():
+    H = config_help
     text = C.help_text()
     # Every key has a meaning (help_text would raise KeyError otherwise) and is listed.
-    assert set(C.KEY_HELP) == {
+    assert set(H.KEY_HELP) == {
         k for k in C.all_keys() if k not in ("env", "model", "train")
     }
-    for key in C.KEY_HELP:
+    for key in H.KEY_HELP:
         assert f"  {key} " in text, key
-    for choice in (*C.MODES, *C.SETTINGS, *C.ENVS, *C.OBS):
+    for choice in (*H.MODES, *C.SETTINGS, *H.ENVS, *H.OBS):
         assert f"  {choice} " in text, choice
     crssm = next(line for line in text.splitlines() if line.startswith("  crssm "))
     assert "GRU" in crssm and "continue" in crssm
@@ -135,5 +137,5 @@ def test_help_explains_every_key_and_the_choices():
 
 
 def test_did_you_mean_is_one_helper():
-    assert C.did_you_mean("crsm", C.MODES) == "; did you mean 'crssm'?"
-    assert C.did_you_mean("zzz", C.MODES) == ""
+    assert C.did_you_mean("crsm", config_help.MODES) == "; did you mean 'crssm'?"
+    assert C.did_you_mean("zzz", config_help.MODES) == ""
