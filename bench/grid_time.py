@@ -43,7 +43,9 @@ def paper_update_flops(env_name: str, obs: str) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--measured", required=True, help="a python -m bench.train GPU JSON")
+    ap.add_argument(
+        "--measured", required=True, help="a python -m bench.train GPU JSON"
+    )
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     args = ap.parse_args()
     with open(args.measured) as f:
