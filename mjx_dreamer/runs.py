@@ -137,8 +137,8 @@ def load_run(run_dir: str) -> Run:
         params, meta = _params_from_checkpoint(run_dir, cfg, env)
     else:
         raise io.CheckpointError(
-            f"no {AGENT_FILE} or {io.CHECKPOINT} in {run_dir}: the run has not "
-            "written its first checkpoint"
+            f"no checkpoint in {run_dir}: neither {AGENT_FILE} nor {io.CHECKPOINT} "
+            "(the run has not written its first checkpoint)"
         )
     mesh = sharding.agent_mesh(len(specs), cfg.devices)
     return Run(cfg, env, agent, params, specs, mesh, meta)

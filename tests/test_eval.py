@@ -100,7 +100,8 @@ def test_missing_and_corrupt_checkpoints_are_one_line_errors(run_dir, tmp_path):
     assert io.CHECKPOINT in r.stderr and len(r.stderr.strip().splitlines()) == 1
     os.remove(broken / io.CHECKPOINT)
     r = _eval_cli(str(broken))
-    assert r.returncode == 1 and "not written its first checkpoint" in r.stderr
+    assert r.returncode == 1 and "no checkpoint" in r.stderr
+    assert "not written its first checkpoint" in r.stderr
     r = _eval_cli(str(run_dir), "episdes=3")
     assert r.returncode == 1 and "did you mean 'episodes'" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
