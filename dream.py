@@ -101,7 +101,8 @@ def main(argv: list[str]) -> int:
     try:  # every input is checked before jax is imported
         dirs, opts = _parse(argv)
         for d in dirs:  # a damaged checkpoint is refused before anything is built
-            io.verify_checked(os.path.join(d, io.CHECKPOINT))
+            if os.path.exists(path := io.acting_file(d)):  # else load_run says why
+                io.verify_checked(path)
     except (ValueError, OSError, io.CheckpointError) as e:
         cli.error(e)
         return cli.BAD_INPUT

@@ -14,6 +14,7 @@ Writes <run dir>/eval.jsonl: one row per (agent, context) with every episode's r
 
 from __future__ import annotations
 
+import os
 import sys
 
 KEYS = {"episodes": int, "deterministic": bool, "random": bool, "seed": int}
@@ -57,7 +58,8 @@ def main(argv: list[str]) -> int:
     try:
         dirs, opts = _parse(argv)
         for d in dirs:  # a damaged checkpoint is refused before any is evaluated
-            io.verify_checked(f"{d}/{io.CHECKPOINT}")
+            if os.path.exists(path := io.acting_file(d)):  # else load_run says why
+                io.verify_checked(path)
     except (C.ConfigError, io.CheckpointError, OSError) as e:
         cli.error(e)
         return cli.BAD_INPUT

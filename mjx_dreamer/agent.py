@@ -44,6 +44,20 @@ class AgentState:
     updates: Array  # [] i32 number of updates done
 
 
+@struct.dataclass
+class AgentParams:
+    """What acting, evaluation and dreams need: the networks, no optimiser state."""
+
+    wm: Params  # {"encoder", "rssm", "decoder", "reward", "cont"}
+    actor: Params
+    critic: Params  # not read by acting; kept so a run's values can be inspected
+
+
+def acting_params(state: AgentState) -> AgentParams:
+    """The parameters of an AgentState (any leading axes) that acting reads."""
+    return AgentParams(wm=state.wm, actor=state.actor, critic=state.critic)
+
+
 class PolicyCarry(NamedTuple):
     """Acting state per env."""
 
@@ -55,17 +69,12 @@ class Agent(NamedTuple):
     """Record of pure agent functions (plus the world model and behaviour records)."""
 
     init: Callable  # (key) -> AgentState
-    initial_carry: Callable  # (state, n) -> PolicyCarry
-    act: Callable  # (state, carry, obs, image, context, is_first, key, deterministic)
+    initial_carry: Callable  # (params, n) -> PolicyCarry
+    act: Callable  # (params, carry, obs, image, context, is_first, key, deterministic)
     random_action: Callable  # (key, n) -> [n, A]
     update: Callable  # (state, batch [B, T], key) -> (state, metrics)
     wm: WorldModel
     behavior: Behavior
-
-
-def _global_norm(tree: Any) -> Array:
-    """sqrt of the sum of squares of every leaf (for the grad-norm metrics)."""
-    return jnp.sqrt(sum(jnp.sum(jnp.square(x)) for x in jax.tree.leaves(tree)))
 
 
 def _optimizer(lr: float, eps: float, clip: float) -> optax.GradientTransformation:
@@ -123,12 +132,14 @@ def make_agent(
             updates=jnp.zeros((), jnp.int32),
         )
 
-    def initial_carry(state: AgentState, n: int) -> PolicyCarry:
+    # initial_carry and act read only .wm and .actor: they take an AgentState or the
+    # AgentParams of an agent file alike.
+    def initial_carry(params: AgentParams | AgentState, n: int) -> PolicyCarry:
         """Learned initial latent [n, ...] and a zero previous action [n, A]."""
-        return PolicyCarry(wm.initial(state.wm, n), jnp.zeros((n, A), jnp.float32))
+        return PolicyCarry(wm.initial(params.wm, n), jnp.zeros((n, A), jnp.float32))
 
     def act(
-        state: AgentState,
+        params: AgentParams | AgentState,
         carry: PolicyCarry,
         obs: Array,
         image: Array,
@@ -143,12 +154,12 @@ def make_agent(
         chex.assert_shape([context], (N, C))
         chex.assert_shape([carry.prev_action], (N, A))
         k_obs, k_act = jax.random.split(key)
-        embed = wm.embed(state.wm, obs, image, context)
+        embed = wm.embed(params.wm, obs, image, context)
         latent = wm.obs_step(
-            state.wm, carry.latent, carry.prev_action, embed, is_first, context, k_obs
+            params.wm, carry.latent, carry.prev_action, embed, is_first, context, k_obs
         )
         latent = jax.tree.map(sg, latent)
-        dist = beh.policy(state.actor, wm.features(latent, context))
+        dist = beh.policy(params.actor, wm.features(latent, context))
         if deterministic:
             action = dists.action_mode(dist)
         elif discrete:  # exact one-hot for the env and replay
@@ -171,7 +182,7 @@ def make_agent(
         k_wm, k_imag = jax.random.split(key)
         wm_grad = jax.value_and_grad(wm.loss, has_aux=True)
         (_, (post, metrics)), grads = wm_grad(state.wm, batch, k_wm)
-        metrics["wm/grad_norm"] = _global_norm(grads)
+        metrics["wm/grad_norm"] = optax.tree.norm(grads)
         upd, wm_opt = wm_tx.update(grads, state.wm_opt, state.wm)
         wm_params = optax.apply_updates(state.wm, upd)
 
@@ -193,13 +204,13 @@ def make_agent(
         (_, (traj, ret, lo, hi, a_metrics)), grads = actor_grad(
             state.actor, wm_params, state.critic, *args
         )
-        a_metrics["actor/grad_norm"] = _global_norm(grads)
+        a_metrics["actor/grad_norm"] = optax.tree.norm(grads)
         upd, actor_opt = actor_tx.update(grads, state.actor_opt, state.actor)
         actor = optax.apply_updates(state.actor, upd)
 
         critic_grad = jax.value_and_grad(beh.critic_loss, has_aux=True)
         (_, c_metrics), grads = critic_grad(state.critic, state.slow_critic, traj, ret)
-        c_metrics["critic/grad_norm"] = _global_norm(grads)
+        c_metrics["critic/grad_norm"] = optax.tree.norm(grads)
         upd, critic_opt = critic_tx.update(grads, state.critic_opt, state.critic)
         critic = optax.apply_updates(state.critic, upd)
 

@@ -128,85 +128,8 @@ def parse_script_args(
     return dirs, opts
 
 
-_LR = "Adam learning rate"
-# What each key means, with its unit; --help prints it next to the default.
-HELP = {
-    "env.name": "cartpole | walker",
-    "env.obs": "features | pixels (64x64x3 images)",
-    "env.num_envs": "parallel envs per agent",
-    "env.time_limit_terminal": "the time limit ends an episode as terminal",
-    "env.dynamics": "cartpole: mjx | carl (CARL's analytic step)",
-    "env.num_contexts": "training contexts sampled per agent",
-    "env.solver": "walker: fast (MJX-tuned solver iterations) | dm_control",
-    "env.context": "the one context of setting=specific, e.g. 9.8,0.5",
-    "model.deter": "GRU state size",
-    "model.hidden": "RSSM hidden layer width",
-    "model.stoch": "latent variables",
-    "model.classes": "classes per latent variable",
-    "model.enc_layers": "vector encoder layers",
-    "model.enc_units": "vector encoder width",
-    "model.dec_layers": "vector decoder layers",
-    "model.dec_units": "vector decoder width",
-    "model.head_layers": "reward / continue / actor / critic layers",
-    "model.head_units": "head width",
-    "model.cnn_depth": "channels of the first CNN layer (pixels)",
-    "model.bins": "twohot bins of the reward and critic",
-    "model.unimix": "uniform mix of the latent and action distributions",
-    "model.free_bits": "KL free nats",
-    "model.horizon": "imagination steps",
-    "model.discount_horizon": "1 / (1 - discount), in env steps",
-    "model.lam": "lambda of the lambda-returns",
-    "model.model_lr": _LR + " of the world model",
-    "model.actor_lr": _LR + " of the actor",
-    "model.critic_lr": _LR + " of the critic",
-    "model.compute_dtype": "float32 | bfloat16 (matmuls)",
-    "model.scan_unroll": "RSSM scan steps per loop iteration (GPU speed)",
-    "model.counterfactual_fraction": "crssm: share of imagination in sampled contexts",
-    "train.steps": "env steps per agent over all its envs, prefill included "
-    "(0 = the paper's budget: cartpole 50k, walker 500k)",
-    "train.batch": "sequences per update",
-    "train.length": "steps per sequence",
-    "train.train_ratio": "replayed steps per env step",
-    "train.replay_capacity": "replay rows per agent (0 = every row the run writes)",
-    "train.prefill": "replay windows collected by a random policy before learning",
-    "train.chunk_iters": "env iterations (each steps all num_envs envs) per jitted "
-    "chunk; a chunk is one progress / metrics.jsonl step",
-    "train.checkpoint_every": "chunks (not env steps) between checkpoints",
-    "train.deterministic_eval": "evaluate=true uses the policy's mode",
-    "mode": "default | hidden | concat | crssm (how the agent sees the context)",
-    "setting": "training contexts; several = one batched program",
-    "seeds": "seed labels, one agent per (setting, seed)",
-    "devices": "devices the agent axis is split over (0 = all visible)",
-    "run_dir": "output directory (default runs/<env>-<obs>-<mode>-...-<time>)",
-    "resume": "run directory to continue (then only steps, progress, "
-    "train.checkpoint_every and evaluate may change)",
-    "progress": "progress bar on stderr",
-    "evaluate": "after training, evaluate on the 84-context grid (eval.py's defaults)",
-}
-
-
 def help_text() -> str:
-    """train.py --help: every key with its default and meaning, the exit codes."""
-    lines = [
-        "usage: python train.py [key=value ...]",
-        "",
-        "presets: " + "; ".join(f"{g}={'|'.join(p)}" for g, p in C.PRESETS.items()),
-        "  (model=debug|cpu|study also picks that train= preset unless train= is given)",
-        "aliases: " + ", ".join(f"{a} -> {b}" for a, b in C.ALIASES.items()),
-        "",
-    ]
+    """train.py --help: presets, choices, every key's default, meaning and range, exit codes."""
+    from mjx_dreamer import config_help
 
-    def walk(obj, prefix):
-        for f in dataclasses.fields(obj):
-            v, key = getattr(obj, f.name), prefix + f.name
-            if dataclasses.is_dataclass(v):
-                walk(v, key + ".")
-                continue
-            text = HELP.get(key, "")
-            rng = C.RANGES.get(key)
-            if rng and rng[1] not in text:
-                text = f"{text} [{rng[1]}]".strip()
-            lines.append(f"  {key:32s} {v!r:12s} {text}".rstrip())
-
-    walk(C.Config(), "")
-    return "\n".join(lines + ["", EXIT_TEXT, LOG_TEXT])
+    return "\n".join([config_help.help_text(), "", EXIT_TEXT, LOG_TEXT])

@@ -89,10 +89,6 @@ class ModelConfig:
     def discount(self) -> float:
         return 1.0 - 1.0 / self.discount_horizon
 
-    @property
-    def feat_dim(self) -> int:
-        return self.deter + self.stoch * self.classes
-
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -154,41 +150,32 @@ class Config:
         return self.train.length - 1 + math.ceil(self.train.prefill / self.env.num_envs)
 
 
-PRESETS: dict[str, dict[str, object]] = {
+# Presets are overlays: each names only the fields it changes from its group's defaults
+# (the dataclass defaults above) and is applied before any key=value override.
+_TINY = dict(  # the small networks shared by the debug and cpu presets
+    deter=64,
+    hidden=64,
+    stoch=8,
+    classes=8,
+    enc_layers=2,
+    enc_units=64,
+    dec_layers=2,
+    dec_units=64,
+    head_units=64,
+    cnn_depth=8,
+)
+PRESETS: dict[str, dict[str, dict[str, object]]] = {
     "env": {
-        "cartpole": EnvConfig(name="cartpole"),
-        "walker": EnvConfig(name="walker"),
+        "cartpole": dict(name="cartpole"),
+        "walker": dict(name="walker"),
     },
     "model": {
-        "small": ModelConfig(),
-        # docs/method.md 11: every code path, tiny sizes, seconds on a CPU.
-        "debug": ModelConfig(
-            deter=64,
-            hidden=64,
-            stoch=8,
-            classes=8,
-            enc_layers=2,
-            enc_units=64,
-            dec_layers=2,
-            dec_units=64,
-            head_layers=1,
-            head_units=64,
-            cnn_depth=8,
-            horizon=5,
-        ),
+        "small": {},  # the authors' DreamerV3 "small": the defaults
+        # Every code path at tiny sizes: seconds on a CPU (tests).
+        "debug": _TINY | dict(head_layers=1, horizon=5),
         # CPU-sized but learning: the README's first command (minutes on 2 cores).
-        "cpu": ModelConfig(
-            deter=64,
-            hidden=64,
-            stoch=8,
-            classes=8,
-            enc_layers=2,
-            enc_units=64,
-            dec_layers=2,
-            dec_units=64,
-            head_layers=2,
-            head_units=64,
-            cnn_depth=8,
+        "cpu": _TINY
+        | dict(
             # ~3k updates instead of the paper's 25k: larger steps so it learns in minutes.
             model_lr=3e-4,
             actor_lr=1e-4,
@@ -205,7 +192,7 @@ PRESETS: dict[str, dict[str, object]] = {
         # and constants at half its widths and a quarter of its latent size, so a
         # program of 30-40 such agents costs about what one small agent costs there.
         # Learning rates as model=cpu: it gets 12.5k updates, half the small config's.
-        "study": ModelConfig(
+        "study": dict(
             deter=256,
             hidden=256,
             stoch=16,
@@ -223,8 +210,8 @@ PRESETS: dict[str, dict[str, object]] = {
         ),
     },
     "train": {
-        "paper": TrainConfig(),
-        "debug": TrainConfig(
+        "paper": {},  # the authors' batch, length, train ratio and budget
+        "debug": dict(
             batch=4,
             length=16,
             train_ratio=64.0,
@@ -233,7 +220,7 @@ PRESETS: dict[str, dict[str, object]] = {
             chunk_iters=50,
             steps=2_000,
         ),
-        "cpu": TrainConfig(
+        "cpu": dict(
             batch=8,
             length=32,
             train_ratio=128.0,  # measured best of 32 / 64 / 128 per wall second
@@ -242,13 +229,30 @@ PRESETS: dict[str, dict[str, object]] = {
             steps=12_000,
         ),
         # B x T as the paper; train ratio 256 (12.5k updates in CartPole's 50k steps).
-        "study": TrainConfig(train_ratio=256.0),
+        "study": dict(train_ratio=256.0),
     },
 }
-# Picking model=debug|cpu also picks the matching train preset unless train= is given.
-MODEL_TRAIN = {"debug": "debug", "cpu": "cpu", "study": "study"}
+# model=<name> also applies train=<MODEL_TRAIN[name]> unless train= is given: each
+# model preset trains with the batch, ratio and budget it was tuned for.
+MODEL_TRAIN = {"small": "paper", "debug": "debug", "cpu": "cpu", "study": "study"}
+# Training settings: which contexts an agent trains on (dim 0 is gravity; dim 1 is
+# CartPole's pole length or Walker's actuator strength).
+SETTINGS = {
+    "default": "the default context only",
+    "single_0": "env.num_contexts contexts, dim 0 sampled in its training range",
+    "single_1": "env.num_contexts contexts, dim 1 sampled in its training range",
+    "dual": "env.num_contexts contexts, both dims sampled",
+    "specific": "one context, given by env.context=<dim0>,<dim1>",
+    "experts": "one agent per expert context (20 per seed), each as specific",
+}
 # Short top-level spellings for common nested keys.
 ALIASES = {"obs": "env.obs", "steps": "train.steps", "seed": "seeds"}
+
+
+def did_you_mean(word: str, choices, cutoff: float = 0.6) -> str:
+    """'; did you mean 'x'?' for the closest of choices, or '' when none is close."""
+    hint = difflib.get_close_matches(word, list(choices), n=1, cutoff=cutoff)
+    return f"; did you mean {hint[0]!r}?" if hint else ""
 
 
 def _is_dc(tp) -> bool:
@@ -265,8 +269,7 @@ def coerce(key: str, raw: str, tp):
     if origin is Literal:
         choices = typing.get_args(tp)
         if raw not in choices:
-            hint = difflib.get_close_matches(raw, choices, n=1)
-            extra = f"; did you mean {hint[0]!r}?" if hint else ""
+            extra = did_you_mean(raw, choices)
             raise ConfigError(f"{key}={raw!r} is not one of {list(choices)}{extra}")
         return raw
     if origin is tuple:
@@ -307,8 +310,7 @@ def all_keys(cls=Config, prefix: str = "") -> list[str]:
 
 
 def _unknown(key: str) -> ConfigError:
-    hint = difflib.get_close_matches(key, all_keys() + list(ALIASES), n=1, cutoff=0.5)
-    extra = f"; did you mean {hint[0]!r}?" if hint else ""
+    extra = did_you_mean(key, all_keys() + list(ALIASES), cutoff=0.5)
     return ConfigError(f"unknown config key {key!r}{extra} (see --help)")
 
 
@@ -352,14 +354,13 @@ def parse(argv: list[str], base: Config | None = None) -> Config:
             raise ConfigError(
                 f"{group}={name!r} is not a preset; choose from {list(PRESETS[group])}"
             )
-        cfg = dataclasses.replace(cfg, **{group: PRESETS[group][name]})
+        defaults = type(getattr(Config(), group))()
+        overlay = dataclasses.replace(defaults, **PRESETS[group][name])
+        cfg = dataclasses.replace(cfg, **{group: overlay})
     for key, raw in pairs:
         if key not in PRESETS:
             cfg = _set_leaf(cfg, key.split("."), raw, key)
     return validate(cfg)
-
-
-SETTING_NAMES = ("default", "single_0", "single_1", "dual", "specific", "experts")
 
 
 def iters_per_chunk(cfg: Config) -> int:
@@ -469,12 +470,9 @@ def _check_context(cfg: Config) -> None:
 def validate(cfg: Config) -> Config:
     """Range of every key and cross-field checks; mode=default means the default context only."""
     for s in cfg.setting:
-        if s not in SETTING_NAMES:
-            hint = difflib.get_close_matches(s, SETTING_NAMES, n=1)
-            extra = f"; did you mean {hint[0]!r}?" if hint else ""
-            raise ConfigError(
-                f"setting={s!r} is not one of {list(SETTING_NAMES)}{extra}"
-            )
+        if s not in SETTINGS:
+            extra = did_you_mean(s, SETTINGS)
+            raise ConfigError(f"setting={s!r} is not one of {list(SETTINGS)}{extra}")
     if cfg.mode == "default":
         if set(cfg.setting) - {"default", "dual"}:
             raise ConfigError(
@@ -545,3 +543,10 @@ def from_dict(d: dict) -> Config:
 
 def dumps(cfg: Config) -> str:
     return json.dumps(to_dict(cfg), indent=2, sort_keys=True)
+
+
+def help_text() -> str:
+    """train.py --help (config_help.help_text)."""
+    from mjx_dreamer.config_help import help_text as text
+
+    return text()

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs import render
-from mjx_dreamer import io
+from mjx_dreamer import io, rollout
 from mjx_dreamer.replay import Transition
 
 Array = jax.Array
@@ -40,6 +40,13 @@ def parse_contexts(spec: str, space, dim: int) -> np.ndarray:
     if not out:
         raise ValueError(f"no context in {spec!r}")
     return space.validate(np.asarray(out))
+
+
+class CollectCarry(NamedTuple):
+    """The episode collection scan's carry (leaves [N, ...])."""
+
+    act: rollout.ActCarry
+    done: Array  # [N] bool: the env's first episode has ended
 
 
 class Plan(NamedTuple):
@@ -81,30 +88,24 @@ def make_plan(
 
 
 def make_collect(env, agent, steps: int, deterministic: bool = False):
-    """Jitted (state, pools [N, 1, C], key) -> (rows [N, T] physical c, valid [N, T])"""
-    normalize = env.contexts.normalize
+    """Jitted (params, pools [N, 1, C], key) -> (rows [N, T], valid [N, T]).
 
-    def collect(state, pools: Array, key: Array):
-        n = pools.shape[0]
+    rows are replay rows (normalised context); valid marks the rows up to and including
+    each env's first is_last (the episode).
+    """
+    step = rollout.make_step(env, agent, deterministic=deterministic)
+
+    def collect(params, pools: Array, key: Array):
         k_reset, k_loop = jax.random.split(key)
-        st = jax.vmap(env.reset)(jax.random.split(k_reset, n), pools)
-        carry = agent.initial_carry(state, n)
 
-        def body(c, k):
-            st, pc, done = c
-            ctx = normalize(st.context)
-            pc, action = agent.act(
-                state, pc, st.obs, st.image, ctx, st.is_first, k, deterministic
-            )
-            action = jnp.where(st.is_last[:, None], 0.0, action)  # as stored in replay
-            row = Transition(
-                *(st.obs, st.image, action, st.reward),
-                *(st.is_first, st.is_last, st.is_terminal, st.context),
-            )
-            # Rows up to and including the first is_last are the episode.
-            return (jax.vmap(env.step)(st, action), pc, done | st.is_last), (row, ~done)
+        def body(c: CollectCarry, k: Array) -> tuple[CollectCarry, tuple]:
+            act, row = step(params, c.act, k)
+            return CollectCarry(act, c.done | row.is_last), (row, ~c.done)
 
-        init = (st, carry, jnp.zeros((n,), bool))
+        n = pools.shape[0]
+        init = CollectCarry(
+            rollout.initial(env, agent, params, k_reset, pools), jnp.zeros((n,), bool)
+        )
         keys = jax.random.split(k_loop, steps)
         _, (rows, valid) = jax.lax.scan(body, init, keys)
         return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), (rows, valid))
@@ -274,22 +275,22 @@ def _episode(env, rows, valid, dec, n: int, b: int, P: int, columns: int, stem: 
     return res
 
 
-def dream_batch(env, agent, state, plan: Plan, key: Array, deterministic=False):
+def dream_batch(env, agent, params, plan: Plan, key: Array, deterministic=False):
     """Collect [F*E, T] episodes, dream pair i's episode e at row i*E+e -> host arrays.
 
-    Returns (rows [F*E, T] with physical context, valid [F*E, T], decoded [pairs*E, T]).
+    Returns (rows [F*E, T] with normalised context, valid [F*E, T], decoded [pairs*E, T]).
     """
     E = plan.episodes
     collect = make_collect(env, agent, plan.steps, deterministic)
     pools = jnp.repeat(jnp.asarray(plan.factual), E, axis=0)[:, None, :]  # [F*E, 1, C]
-    rows, valid = collect(state, pools, jax.random.fold_in(key, 0))
+    rows, valid = collect(params, pools, jax.random.fold_in(key, 0))
     src = np.asarray([f * E + e for f, _ in plan.pairs for e in range(E)])
     cond = np.asarray([k for _, k in plan.pairs for _ in range(E)])
     ctx = env.contexts.normalize(jnp.asarray(plan.conds))[cond]
     batch = jax.tree.map(lambda x: x[src], rows)
     batch = batch._replace(context=jnp.broadcast_to(ctx[:, None], batch.context.shape))
     dream = make_dream(agent.wm, plan.post_steps)
-    dec = dream(state.wm, batch, jax.random.fold_in(key, 1))
+    dec = dream(params.wm, batch, jax.random.fold_in(key, 1))
     return jax.device_get((rows, valid, dec))
 
 
@@ -344,20 +345,19 @@ def dream_run(
     ``plan``: make_plan's keys (contexts, counterfactual, dim, episodes, post_steps,
     steps). Writes PNG strips, GIFs (pixels) and dreams.json to ``out``.
     """
-    from mjx_dreamer.eval_run import load_run
-    from mjx_dreamer.train_loop import agent_specs
+    from mjx_dreamer.runs import load_run
 
     if columns < 1:
         raise ValueError(f"columns must be >= 1, got {columns}")
-    cfg, env, program, runner, meta = load_run(run_dir)
-    specs = agent_specs(cfg, env.contexts)
+    run = load_run(run_dir)
+    cfg, env, specs, meta = run.cfg, run.env, run.specs, run.meta
     if not 0 <= agent < len(specs):
         raise ValueError(f"agent={agent} is out of range (the run has {len(specs)})")
     plan = make_plan(env.contexts, **plan)
-    state = jax.tree.map(lambda x: x[agent], runner.agent)
+    params = jax.tree.map(lambda x: x[agent], run.params)
     det = cfg.train.deterministic_eval if deterministic is None else deterministic
     key = jax.random.PRNGKey(seed)
-    rows, valid, dec = dream_batch(env, program.agent, state, plan, key, det)
+    rows, valid, dec = dream_batch(env, run.agent, params, plan, key, det)
     out = out or os.path.join(run_dir, "dreams")
     os.makedirs(out, exist_ok=True)
     spec = specs[agent]

@@ -1,4 +1,4 @@
-"""Host side of evaluation: load a run's checkpoint, evaluate the grid, write eval.jsonl."""
+"""Host side of evaluation: load a run's agent file, evaluate the grid, write eval.jsonl."""
 
 from __future__ import annotations
 
@@ -9,33 +9,12 @@ import time
 import jax
 import numpy as np
 
-import envs
-from mjx_dreamer import config as C
 from mjx_dreamer import io, sharding
 from mjx_dreamer.config import RANDOM_SEEDS
 from mjx_dreamer.evaluate import make_evaluate
-from mjx_dreamer.train_loop import agent_specs, make_program, training_pools
+from mjx_dreamer.runs import load_run
 
 EVAL_FILE = "eval.jsonl"
-
-
-def load_run(run_dir: str):
-    """(cfg, env, program, runner, meta) of a run directory's last checkpoint."""
-    path = os.path.join(run_dir, "config.json")
-    if not os.path.isfile(path):
-        raise io.CheckpointError(f"{run_dir} is not a run directory (no config.json)")
-    try:
-        with open(path) as f:
-            cfg = C.from_dict(json.load(f))
-    except (json.JSONDecodeError, TypeError) as e:
-        raise io.CheckpointError(f"corrupt config.json in {run_dir}: {e}") from None
-    stored = io.read_checkpoint(run_dir)  # verified before anything is built
-    env = envs.from_config(cfg.env)
-    program = make_program(cfg, env)
-    keys, pools = training_pools(cfg, env)
-    template = jax.eval_shape(program.init, keys, pools)
-    runner, meta = io.load_runner(run_dir, template, stored)
-    return cfg, env, program, runner, meta
 
 
 def method(mode: str, setting: str) -> str:
@@ -74,7 +53,8 @@ def evaluate_run(
     seed: int = 0,
 ) -> dict:
     """Evaluate every agent of a run on the 84-context grid (experts: their own context)."""
-    cfg, env, program, runner, meta = load_run(run_dir)
+    run = load_run(run_dir)
+    cfg, env, specs, meta = run.cfg, run.env, run.specs, run.meta
     space = env.contexts
     grid, changed = space.grid()
 
@@ -82,7 +62,6 @@ def evaluate_run(
         hit = np.where(np.all(np.isclose(grid, ctx, atol=1e-6), axis=1))[0]
         return (int(hit[0]), list(changed[hit[0]])) if len(hit) else (-1, None)
 
-    specs = agent_specs(cfg, space)
     experts_only = all(s.setting == "specific" for s in specs)
     if experts_only:
         contexts = np.asarray([[s.context] for s in specs], np.float32)  # [G, 1, C]
@@ -90,11 +69,9 @@ def evaluate_run(
         contexts = np.broadcast_to(grid, (len(specs), *grid.shape))  # [G, 84, C]
     key = jax.random.PRNGKey(seed)
     keys = jax.random.split(key, len(specs))
-    evaluate = make_evaluate(
-        env, program.agent, episodes, deterministic, mesh=program.mesh
-    )
+    evaluate = make_evaluate(env, run.agent, episodes, deterministic, mesh=run.mesh)
     t0 = time.time()
-    out = sharding.to_host(evaluate(runner.agent, contexts, keys))
+    out = sharding.to_host(evaluate(run.params, contexts, keys))
     seconds = time.time() - t0
     policy = "deterministic" if deterministic else "sampled"
     rows = []
@@ -110,7 +87,7 @@ def evaluate_run(
         }
         rows += _rows(base, contexts[g], out.returns[g], out.lengths[g], grid_index)
     if random_baseline:
-        rows += _random_rows(cfg, env, program, runner, episodes, seed, grid_index)
+        rows += _random_rows(run, episodes, seed, grid_index)
     text = "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows)
     # Atomic replace: a second evaluation replaces the file, a killed one leaves the old.
     if sharding.is_main():  # with several processes, every one holds all rows
@@ -125,29 +102,31 @@ def evaluate_run(
     }
 
 
-def _random_rows(cfg, env, program, runner, episodes, seed, grid_index):
+def _random_rows(run, episodes, seed, grid_index):
     """Uniform-random policy at the 20 expert contexts for config.RANDOM_SEEDS.
 
     The same seeds, contexts and single device whatever the run's agents, obs or device
     count, so every run's file holds the same random rows (the report pools them).
     """
-    experts = list(dict.fromkeys(tuple(map(float, c)) for c in env.contexts.experts))
+    experts = list(
+        dict.fromkeys(tuple(map(float, c)) for c in run.env.contexts.experts)
+    )
     contexts = np.asarray(experts, np.float32)
     seeds = RANDOM_SEEDS
     # The random policy never reads the agent; its state only shapes the unused carry.
-    one = sharding.to_host(jax.tree.map(lambda x: x[:1], runner.agent))
+    one = sharding.to_host(jax.tree.map(lambda x: x[:1], run.params))
     first = jax.tree.map(lambda x: np.repeat(x, len(seeds), 0), one)
     keys = np.stack(
         [np.asarray(jax.random.fold_in(jax.random.PRNGKey(seed), s)) for s in seeds]
     )
-    evaluate = make_evaluate(env, program.agent, episodes, random_policy=True)
+    evaluate = make_evaluate(run.env, run.agent, episodes, random_policy=True)
     ctx = np.broadcast_to(contexts, (len(seeds), *contexts.shape))
     out = sharding.to_host(evaluate(first, ctx, keys))
     rows = []
     for i, s in enumerate(seeds):
         base = {
-            "env": cfg.env.name,
-            "obs": cfg.env.obs,
+            "env": run.cfg.env.name,
+            "obs": run.cfg.env.obs,
             "mode": "random",
             "setting": "random",
             "seed": s,

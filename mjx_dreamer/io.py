@@ -16,6 +16,15 @@ from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 CHECKPOINT = "checkpoint.msgpack"
+AGENT_FILE = "agent.msgpack"  # the parameters alone: what evaluation and dreams read
+
+
+def acting_file(run_dir: str) -> str:
+    """The file evaluation and dreams read: the agent file, else (older runs) the checkpoint."""
+    agent = os.path.join(run_dir, AGENT_FILE)
+    return agent if os.path.isfile(agent) else os.path.join(run_dir, CHECKPOINT)
+
+
 # write_checked's header: MAGIC, the payload's sha256 in hex, a newline; then the payload.
 MAGIC = b"mjx-dreamer-sha256:"
 HEADER = len(MAGIC) + 64 + 1
@@ -93,7 +102,7 @@ def read_checked(path: str, what: str = "checkpoint") -> memoryview:
     """
     payload, verified = _read(path, what)
     if not verified:
-        unverified(path, what)
+        unverified(path, "checkpoint")
     return payload
 
 
@@ -164,11 +173,11 @@ class Stored(NamedTuple):
     leaves: dict  # {"0": np.ndarray, ...} in the tree's flatten order
 
 
-def read_checkpoint(run_dir: str) -> Stored:
-    """Read and verify a run's checkpoint (call it before building anything)."""
+def read_checkpoint(run_dir: str, name: str = CHECKPOINT) -> Stored:
+    """Read and verify a run's checkpoint file `name` (before building anything)."""
     from flax import serialization
 
-    path = os.path.join(run_dir, CHECKPOINT)
+    path = os.path.join(run_dir, name)
     payload, verified = _read(path, "checkpoint")
     try:
         tree = serialization.msgpack_restore(payload)
@@ -182,8 +191,8 @@ def read_checkpoint(run_dir: str) -> Stored:
     return Stored(path, meta, leaves)
 
 
-def save_checkpoint(run_dir: str, tree: Any, meta: dict) -> str:
-    """Save a pytree (e.g. the batched Runner) and its metadata atomically, checksummed.
+def save_checkpoint(run_dir: str, tree: Any, meta: dict, name: str = CHECKPOINT) -> str:
+    """Save a pytree (e.g. the batched Runner) and its metadata atomically as `name`, checksummed.
 
     Every process must call it (the agent shards are gathered); process 0 writes.
     """
@@ -193,7 +202,7 @@ def save_checkpoint(run_dir: str, tree: Any, meta: dict) -> str:
     from mjx_dreamer import sharding
 
     leaves = jax.tree.leaves(sharding.to_host(tree))
-    path = os.path.join(run_dir, CHECKPOINT)
+    path = os.path.join(run_dir, name)
     if sharding.is_main():
         stored = {str(i): x for i, x in enumerate(leaves)}
         payload = {"meta": json.dumps(meta), "leaves": stored}
@@ -202,7 +211,7 @@ def save_checkpoint(run_dir: str, tree: Any, meta: dict) -> str:
 
 
 def load_checkpoint(
-    run_dir: str, template: Any, stored: Stored | None = None
+    run_dir: str, template: Any, stored: Stored | None = None, name: str = CHECKPOINT
 ) -> tuple[Any, dict]:
     """Restore a pytree shaped like `template` (arrays or ShapeDtypeStructs) and its meta.
 
@@ -211,7 +220,7 @@ def load_checkpoint(
     """
     import jax
 
-    path, meta, leaves_in = stored or read_checkpoint(run_dir)
+    path, meta, leaves_in = stored or read_checkpoint(run_dir, name)
     if callable(template):
         template = template(meta)
     specs, treedef = jax.tree.flatten(template)

@@ -9,11 +9,11 @@ import time
 import jax
 import numpy as np
 
-import envs
-from mjx_dreamer import cli, io, sharding
+from mjx_dreamer import cli, io, runs, sharding
 from mjx_dreamer import config as C
 from mjx_dreamer.config import iters_per_chunk, num_chunks
-from mjx_dreamer.train_loop import make_program, training_pools
+from mjx_dreamer.runs import training_pools
+from mjx_dreamer.train_loop import make_program
 
 EP_KEYS = ("episodes", "return_sum", "length_sum")
 
@@ -90,7 +90,7 @@ def _progress(cfg: C.Config, start: int):
     )
 
 
-def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
+def train(cfg: C.Config) -> str:
     """Train every agent of cfg to cfg.total_steps env steps; returns the run dir."""
     run_dir = cfg.run_dir or default_run_dir(cfg)
     if not cfg.resume and os.path.exists(os.path.join(run_dir, io.CHECKPOINT)):
@@ -101,7 +101,7 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
         )
     # Read and verify the checkpoint before anything is built or compiled.
     stored = io.read_checkpoint(run_dir) if cfg.resume else None
-    env = envs.from_config(cfg.env)
+    env = runs.make_env(cfg)
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
     if cfg.resume:
@@ -136,7 +136,7 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
                 **means,
             }
         )
-        io.save_runner(run_dir, runner, {"chunk": 0, "env_steps": env_steps})
+        runs.save(run_dir, runner, {"chunk": 0, "env_steps": env_steps})
     last_good = env_steps
     tb, bar = (
         (_tensorboard(run_dir), _progress(cfg, env_steps)) if main else (None,) * 2
@@ -167,19 +167,8 @@ def train(cfg: C.Config, *, plant_nan_after_chunk: int | None = None) -> str:
                         tb.add_scalar(k, v, env_steps)
                 tb.add_scalar("env/fps", fps, env_steps)
             if chunk % cfg.train.checkpoint_every == 0 or chunk == total_chunks:
-                io.save_runner(
-                    run_dir, runner, {"chunk": chunk, "env_steps": env_steps}
-                )
+                runs.save(run_dir, runner, {"chunk": chunk, "env_steps": env_steps})
                 last_good = env_steps
-            if plant_nan_after_chunk == chunk:  # test hook: poison the params
-                runner = runner._replace(
-                    agent=jax.tree.map(
-                        lambda x: (
-                            x * np.nan if np.issubdtype(x.dtype, np.floating) else x
-                        ),
-                        runner.agent,
-                    )
-                )
             if bar is not None:
                 bar.update(per_chunk)
                 bar.set_postfix(
