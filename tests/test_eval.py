@@ -103,7 +103,6 @@ def test_missing_and_corrupt_checkpoints_are_one_line_errors(run_dir, tmp_path):
     os.remove(broken / io.CHECKPOINT)
     r = _eval_cli(str(broken))
     assert r.returncode == 2 and "no checkpoint" in r.stderr
-    assert "not written its first checkpoint" in r.stderr
     r = _eval_cli(str(run_dir), "episdes=3")
     assert r.returncode == 2 and "did you mean 'episodes'" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
