@@ -1,6 +1,6 @@
 """Walker solver settings: fidelity to dm_control's stepping and cost per env step.
 
-    python bench/solver.py [--batch 256] [--steps 200] [--repeats 3]
+    python -m bench.solver [--batch 256] [--steps 200] [--repeats 3]
 
 For each `env.solver` (envs/walker.py SOLVERS): the one-control-step qvel error of MJX
 against C MuJoCo run with dm_control's settings (Newton 100 / line search 50, tolerance
@@ -14,20 +14,17 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from mujoco import mjx  # noqa: E402
-
-from bench.common import write_result  # noqa: E402
-from envs import walker  # noqa: E402
-from envs.episode import make_env  # noqa: E402
+from bench.common import write_result
+from envs import walker
+from envs.episode import make_env
 
 
 def reference_states(steps: int, seed: int = 0):
