@@ -99,6 +99,7 @@ class WorldModel(NamedTuple):
     reward: Callable  # (params, state, context) -> mean reward [...]
     cont: Callable  # (params, state, context) -> mode of the continue flag [...]
     decode: Callable  # (params, state, context) -> {key: mean prediction}
+    log_probs: Callable  # (params, post, context, obs, image, reward) -> {key: [...]}
     observe: Callable  # (params, batch [B, T], key) -> post [B, T, ...]
     imagine: Callable  # (params, start [M], policy, context [M, C], horizon, key)
     imagine_with_actions: Callable  # (params, start [B], actions [H, B, A], c, key)
@@ -188,6 +189,24 @@ def make_world_model(
         preds = decoder.apply({"params": params["decoder"]}, features(state, context))
         return {k: v if k == "image" else symexp(v) for k, v in preds.items()}
 
+    def log_probs(params, post, context, obs, image, reward):
+        """Per-row log-likelihood terms of observed data under post [...]: the negated
+        reconstruction and reward losses of ``loss`` (same scales) and ``kl`` = KL(post ||
+        prior) without free bits; the context target of concat is left out (not observed)."""
+        preds = decoder.apply({"params": params["decoder"]}, features(post, context))
+        targets = decoder_targets(obs, image, context, mode, pixels)
+        out = {}
+        for k, target in targets.items():
+            if k == "image":
+                out[k] = -dists.image_mse(preds[k], target)
+            elif k != "context":
+                out[k] = -dists.symlog_mse(preds[k], target)
+        logits = reward_logits(params, post, context)
+        out["reward"] = dists.twohot_log_prob(logits, reward, bins)
+        prior = rssm.apply({"params": params["rssm"]}, post.deter, method=RSSM.prior)
+        out["kl"] = dists.cat_kl(post.logit, prior.logit)
+        return out
+
     def posterior(params, batch: Transition, key):
         """-> (post, prior) time-major [T, B, ...]."""
         B, T = batch.is_first.shape
@@ -262,6 +281,7 @@ def make_world_model(
         reward=reward,
         cont=cont,
         decode=decode,
+        log_probs=log_probs,
         observe=observe,
         imagine=imagine,
         imagine_with_actions=imagine_with_actions,

@@ -96,10 +96,10 @@ def test_missing_and_corrupt_checkpoints_are_one_line_errors(run_dir, tmp_path):
     r = _eval_cli(str(broken))
     assert r.returncode == 1 and "no checkpoint" in r.stderr
     r = _eval_cli(str(run_dir), "episdes=3")
-    assert r.returncode == 1 and "did you mean 'episodes'" in r.stderr
+    assert r.returncode == 2 and "did you mean 'episodes'" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     r = _eval_cli(str(run_dir), "random=maybe")
-    assert r.returncode == 1 and "not a bool" in r.stderr
+    assert r.returncode == 2 and "not a bool" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
