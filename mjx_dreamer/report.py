@@ -19,6 +19,7 @@ import warnings
 
 import numpy as np
 
+from mjx_dreamer import report_infer
 from mjx_dreamer import scoring as sc
 
 ENVS, OBS = ("cartpole", "walker"), ("features", "pixels")
@@ -142,6 +143,9 @@ def build_report(
     if expert not in EXPERT_MODES:
         raise ValueError(f"expert={expert!r}: choose {' or '.join(EXPERT_MODES)}")
     rows, files = load_rows(eval_files)
+    rows, inferred = report_infer.split_rows(rows)  # context=inferred rows apart
+    more, infer_files = report_infer.find_rows(eval_files)
+    inferred += more
     os.makedirs(out_dir, exist_ok=True)
     notes: list[str] = []
     present = [e for e in ENVS if any(r.get("env") == e for r in rows)]
@@ -183,6 +187,9 @@ def build_report(
     _write_tables(out_dir, out, comps)
     _plot_returns(out_dir, comps, spaces, experts)
     _plot_aggregate(out_dir, out)
+    if inferred:  # inference.md, inference.json, infer_*.png
+        args = (out_dir, inferred, rows, spaces, experts, tie, policy, reps, seed)
+        out["inferred"] = report_infer.write(*args) | {"files": infer_files}
     return out
 
 
