@@ -1,0 +1,171 @@
+"""Context inference (mjx_dreamer/infer.py): the estimate recovers trained contexts, the
+given-context evaluation is untouched, bad options are one-line errors."""
+
+import json
+import os
+import shutil
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import run_cli
+
+import envs
+from mjx_dreamer import eval_run, infer, infer_eval, io, trainer
+from mjx_dreamer.evaluate import make_evaluate
+
+SPACE = envs.context_space("cartpole")
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    """A debug-size cRSSM trained on sampled pole lengths (single_1)."""
+    d = tmp_path_factory.mktemp("infer") / "run"
+    cfg = trainer.resolve(
+        [
+            "env=cartpole",
+            "model=debug",
+            "mode=crssm",
+            "setting=single_1",
+            "seeds=0",
+            "train.chunk_iters=250",
+            "steps=1000",
+            "progress=false",
+            f"run_dir={d}",
+        ]
+    )
+    return trainer.train(cfg)
+
+
+@pytest.fixture(scope="module")
+def loaded(run_dir):
+    return eval_run.load_run(run_dir)
+
+
+def test_scores_accumulate_reset_and_estimate():
+    score = jnp.array([[1.0, 2.0], [3.0, -1.0]])
+    steps = jnp.array([4, 7])
+    ev = jnp.array([[0.5, 0.0], [1.0, 1.0]])
+    first = jnp.array([False, True])
+    s, n = infer.accumulate(score, steps, ev, first, 0.5)
+    np.testing.assert_allclose(s, [[1.0, 1.0], [1.0, 1.0]])  # 0.5 * old + new; reset
+    np.testing.assert_array_equal(n, [5, 1])
+    cands = jnp.array([[0.0, -1.0], [0.0, 1.0]])
+    est, w = infer.estimate(jnp.array([[0.0, jnp.log(3.0)]]), cands, "mean")
+    np.testing.assert_allclose(w, [[0.25, 0.75]], rtol=1e-6)
+    np.testing.assert_allclose(est, [[0.0, 0.5]], rtol=1e-6)
+    est, _ = infer.estimate(jnp.array([[2.0, 1.0]]), cands, "argmax")
+    np.testing.assert_array_equal(est, [[0.0, -1.0]])
+
+
+def test_candidates_span_the_eval_grid_and_fix_untrained_dims():
+    grid = np.asarray(SPACE.normalize(SPACE.grid()[0]))
+    default = np.asarray(SPACE.normalize(np.asarray(SPACE.defaults, np.float32)))
+    one = infer.candidate_grid(SPACE, (1,), 5)
+    assert one.shape == (5, 2)
+    np.testing.assert_allclose(one[:, 0], default[0])
+    np.testing.assert_allclose(one[[0, -1], 1], [grid[:, 1].min(), grid[:, 1].max()])
+    assert one[0, 1] < -1.0 and one[-1, 1] > 1.0  # beyond the training range
+    both = infer.agent_candidates(SPACE, ["single_1", "dual"], 4)
+    assert both.shape == (2, 16, 2)
+    # Mixed batch: the single_1 agent's grid repeats its 4 values equally often, so a
+    # score that depends only on the candidate gives the same estimate as its own grid.
+    f = lambda c: -3.0 * (c[..., 1] - 0.3) ** 2
+    for how in infer.ESTIMATES:
+        a, _ = infer.estimate(f(both[0])[None], jnp.asarray(both[0]), how)
+        own = infer.candidate_grid(SPACE, (1,), 4)
+        b, _ = infer.estimate(f(own)[None], jnp.asarray(own), how)
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+    with pytest.raises(ValueError, match="varied contexts"):
+        infer.agent_candidates(SPACE, ["default"], 4)
+
+
+LENGTHS_IN, LENGTHS_OUT = (0.4, 0.5, 0.7), (0.1, 0.2, 0.9, 1.0)
+
+
+def test_estimate_recovers_trained_context_in_and_out_of_range(loaded):
+    cfg, env, program, runner, _ = loaded
+    lengths = LENGTHS_IN + LENGTHS_OUT
+    contexts = np.array([[[9.8, v] for v in lengths]], np.float32)
+    cands = infer.agent_candidates(SPACE, ["single_1"], 11)
+    fallback = SPACE.normalize(np.asarray(SPACE.defaults, np.float32))
+    policy = infer.make_inferred_policy(program.agent, infer.InferSpec(), fallback)
+    ev = make_evaluate(env, program.agent, 8, steps=60, infer=policy)
+    out = jax.device_get(ev(runner.agent, contexts, jax.random.PRNGKey(3)[None], cands))
+    true = np.asarray(SPACE.normalize(contexts[0]))[:, 1]  # [K]
+    est = out.estimates.end[0, :, :, 1]  # [K, E] after each episode's last row
+    assert np.isfinite(est).all()
+    err = np.abs(est - true[:, None]).mean(1)
+    lo, hi = cands[0, :, 1].min(), cands[0, :, 1].max()
+    chance = ((true - lo) ** 2 + (hi - true) ** 2) / (2 * (hi - lo))  # E|U - c|
+    inside = np.arange(len(lengths)) < len(LENGTHS_IN)
+    print("error", err.round(2), "chance", chance.round(2))
+    assert err[inside].mean() < chance[inside].mean()
+    assert err[~inside].mean() < chance[~inside].mean()
+    # Not just a pull to the centre: the estimate rises with the true pole length.
+    r = np.corrcoef(np.repeat(true, est.shape[1]), est.reshape(-1))[0, 1]
+    assert r > 0.5, r
+
+
+def test_one_true_candidate_reproduces_the_given_evaluation(loaded):
+    """With the true context as the only candidate, acting is bit-identical to given."""
+    cfg, env, program, runner, _ = loaded
+    contexts = np.array([[[9.8, 0.75]]], np.float32)  # the top of the training range
+    cands = np.asarray(SPACE.normalize(contexts))  # [1, 1, C]
+    key = jax.random.PRNGKey(5)[None]
+    given = make_evaluate(env, program.agent, 6, steps=80)(runner.agent, contexts, key)
+    fallback = SPACE.normalize(np.asarray(SPACE.defaults, np.float32))
+    policy = infer.make_inferred_policy(program.agent, infer.InferSpec(), fallback)
+    ev = make_evaluate(env, program.agent, 6, steps=80, infer=policy)
+    inferred = ev(runner.agent, contexts, key, cands)
+    np.testing.assert_array_equal(given.lengths, inferred.lengths)
+    np.testing.assert_array_equal(given.returns, inferred.returns)
+    assert given.estimates is None
+    np.testing.assert_array_equal(inferred.estimates.end[0, 0], cands[0].repeat(6, 0))
+
+
+def test_grid_rows_in_their_own_file_and_given_rows_unchanged(run_dir):
+    eval_run.evaluate_run(run_dir, episodes=1, random_baseline=False, seed=1)
+    path = os.path.join(run_dir, eval_run.EVAL_FILE)
+    before = open(path, "rb").read()
+    spec = infer.InferSpec(points=5)
+    info = infer_eval.evaluate_inferred(run_dir, episodes=2, seed=1, spec=spec)
+    assert (info["contexts"], info["candidates"]) == (84, 5)
+    assert open(path, "rb").read() == before  # given-context rows untouched
+    rows = io.read_jsonl(os.path.join(run_dir, infer_eval.INFER_FILE))
+    assert len(rows) == 84 and {r["context_source"] for r in rows} == {"inferred"}
+    S = len(infer.RECORD_STEPS)
+    for r in rows:
+        assert r["mode"] == "crssm" and r["inferred_dims"] == [1]
+        assert np.asarray(r["estimate_end_norm"], float).shape == (2, 2)
+        assert np.shape(r["estimate_norm"]) == (2, S, 2)
+        assert np.shape(r["error_norm"]) == (S, 2)
+        # Only the pole length is inferred; gravity stays at its default.
+        end = np.asarray(r["estimate_end"], float)
+        np.testing.assert_allclose(end[:, 0], 9.8, rtol=1e-5)
+        true = np.asarray(r["context_norm"])
+        np.testing.assert_allclose(
+            r["error_end_norm"][1],
+            np.abs(np.asarray(r["estimate_end_norm"])[:, 1] - true[1]).mean(),
+            atol=2e-4,
+        )
+        assert r["estimate_steps"] == list(infer.RECORD_STEPS)
+    json.dumps(rows)
+
+
+def test_cli_bad_options_and_context_free_agents(run_dir, tmp_path):
+    hidden = tmp_path / "hidden"
+    shutil.copytree(run_dir, hidden)
+    cfg = json.load(open(hidden / "config.json"))
+    json.dump(cfg | {"mode": "hidden"}, open(hidden / "config.json", "w"))
+    for args, msg in [
+        ((hidden, "context=inferred"), "read no context"),
+        ((run_dir, "context=guess"), "choose given or inferred"),
+        ((run_dir, "context=inferred", "infer_points=1"), "infer_points must be >= 2"),
+        ((run_dir, "context=inferred", "infer_estimate=median"), "mean|argmax"),
+        ((run_dir, "infer_forget=0.9"), "need context=inferred"),
+    ]:
+        r = run_cli("eval.py", *args)
+        assert r.returncode == 2 and msg in r.stderr, (args, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1, r.stderr
