@@ -227,12 +227,14 @@ def _plot(out_dir, env, obs, setting, mode, rows, space, dims, err) -> None:
                 )
                 for x in xs
             ]
-            ax.plot(
+            ax.errorbar(
                 xs,
                 [np.nanmean(y) for y in ys],
-                "o-",
+                yerr=[np.nanstd(y) for y in ys],
+                fmt="o-",
+                capsize=2,
                 alpha=0.7,
-                label=f"seed {seed}: mean estimate",
+                label=f"seed {seed}: mean +- sd over episodes",
             )
         ax.plot(xs, xs, "k--", label="true")
         ax.axvspan(
