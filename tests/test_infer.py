@@ -169,3 +169,42 @@ def test_cli_bad_options_and_context_free_agents(run_dir, tmp_path):
         r = run_cli("eval.py", *args)
         assert r.returncode == 2 and msg in r.stderr, (args, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+@pytest.mark.parametrize("mode", ["concat", "crssm"])
+def test_every_candidate_is_filtered_and_scored_under_its_own_context(mode):
+    """Fresh debug agent, no training: K chains that differ only by their context."""
+    from mjx_dreamer import config as C
+    from mjx_dreamer.agent import make_agent
+
+    cfg = C.parse(["env=cartpole", "model=debug", f"mode={mode}"])
+    agent = make_agent(cfg, 4, 2, True, False, 2)
+    state = agent.init(jax.random.PRNGKey(0))
+    cands = jnp.asarray(infer.candidate_grid(SPACE, (0, 1), 3))  # [9, 2]
+    inf = infer.make_inference(agent.wm, infer.InferSpec(points=3))
+    n = 5
+    carry = inf.init(state.wm, cands, n)
+    obs = jax.random.normal(jax.random.PRNGKey(1), (2, n, 4))
+    step = jax.jit(inf.step)
+    first = jnp.array([True, False])
+    for t in range(2):
+        carry, est, w = step(
+            state.wm,
+            cands,
+            carry,
+            obs[t],
+            jnp.zeros((n, 0), jnp.uint8),
+            jnp.ones((n,)),
+            jnp.full((n,), first[t]),
+            jnp.zeros((n, 2)),
+            jax.random.PRNGKey(2 + t),
+        )
+    assert carry.latent.deter.shape == (9, n, cfg.model.deter)
+    np.testing.assert_array_equal(carry.steps, [2] * n)
+    assert est.shape == (n, 2) and np.allclose(w.sum(-1), 1.0, atol=1e-5)
+    # Each candidate's chain is its own: different contexts, different latents and scores.
+    assert (
+        np.unique(np.asarray(carry.latent.deter[:, 0]).round(6), axis=0).shape[0] == 9
+    )
+    assert np.unique(np.asarray(carry.score[0]).round(5)).size == 9
+    np.testing.assert_allclose(est, w @ cands, rtol=1e-5, atol=1e-6)
