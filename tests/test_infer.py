@@ -208,3 +208,32 @@ def test_every_candidate_is_filtered_and_scored_under_its_own_context(mode):
     )
     assert np.unique(np.asarray(carry.score[0]).round(5)).size == 9
     np.testing.assert_allclose(est, w @ cands, rtol=1e-5, atol=1e-6)
+
+
+def test_sharded_inferred_evaluation_equals_one_device():
+    from mjx_dreamer import config as C
+    from mjx_dreamer.agent import make_agent
+    from mjx_dreamer.sharding import agent_mesh
+
+    cfg = C.parse(["env=cartpole", "model=debug", "mode=crssm"])
+    env = envs.make("cartpole")
+    agent = make_agent(cfg, env.obs_size, env.action_size, True, False, 2)
+    states = jax.vmap(agent.init)(jax.random.split(jax.random.PRNGKey(0), 2))
+    contexts = np.broadcast_to(SPACE.grid()[0][:3], (2, 3, 2))
+    cands = infer.agent_candidates(SPACE, ["single_1", "dual"], 3)  # [2, 9, 2]
+    keys = jax.random.split(jax.random.PRNGKey(1), 2)
+    fallback = SPACE.normalize(np.asarray(SPACE.defaults, np.float32))
+    policy = infer.make_inferred_policy(agent, infer.InferSpec(points=3), fallback)
+    mesh = agent_mesh(2)
+    assert mesh is not None  # conftest: 2 host devices
+    outs = [
+        jax.device_get(
+            make_evaluate(env, agent, 2, steps=30, mesh=m, infer=policy)(
+                states, contexts, keys, cands
+            )
+        )
+        for m in (mesh, None)
+    ]
+    np.testing.assert_array_equal(outs[0].lengths, outs[1].lengths)
+    np.testing.assert_allclose(outs[0].estimates.at, outs[1].estimates.at, atol=1e-5)
+    assert outs[0].estimates.at.shape == (2, 3, 2, len(infer.RECORD_STEPS), 2)
