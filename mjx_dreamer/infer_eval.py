@@ -26,12 +26,20 @@ MODES = ("crssm", "concat")  # the agents whose networks read a context
 
 
 def check_run(run_dir: str) -> None:
-    """One-line ValueError before any compile when a run's agents read no context."""
+    """One-line ValueError before any compile when a run's agents read no context or
+    were trained on one context only."""
     path = os.path.join(run_dir, "config.json")
     if not os.path.isfile(path):
         return  # load_run says what is wrong
     with open(path) as f:
-        mode = json.load(f).get("mode")
+        cfg = json.load(f)
+    mode, settings = cfg.get("mode"), cfg.get("setting", [])
+    fixed = [s for s in settings if s not in infer.VARIED]
+    if mode in MODES and fixed:
+        raise ValueError(
+            f"context=inferred: {run_dir} has setting={fixed[0]} agents, trained on one "
+            "context (inference is for setting single_0, single_1 or dual)"
+        )
     if mode not in MODES:
         raise ValueError(
             f"context=inferred: {run_dir} has mode={mode} agents, which read no context "

@@ -159,8 +159,12 @@ def test_cli_bad_options_and_context_free_agents(run_dir, tmp_path):
     shutil.copytree(run_dir, hidden)
     cfg = json.load(open(hidden / "config.json"))
     json.dump(cfg | {"mode": "hidden"}, open(hidden / "config.json", "w"))
+    one = tmp_path / "one"
+    shutil.copytree(run_dir, one)
+    json.dump(cfg | {"setting": ["default"]}, open(one / "config.json", "w"))
     for args, msg in [
         ((hidden, "context=inferred"), "read no context"),
+        ((one, "context=inferred"), "trained on one context"),
         ((run_dir, "context=guess"), "choose given or inferred"),
         ((run_dir, "context=inferred", "infer_points=1"), "infer_points must be >= 2"),
         ((run_dir, "context=inferred", "infer_estimate=median"), "mean|argmax"),
