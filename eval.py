@@ -9,6 +9,12 @@ evaluation keys (default):
   deterministic=false  act with the policy's mode instead of sampling actions
   random=true          also run the uniform random policy at the 20 expert contexts for
                        seeds 0,42,1337,13,71 (the report's random baseline)
+  context=given        given | inferred: cRSSM / concat agents infer the context from the
+                       episode (world-model likelihood over candidates) -> infer.jsonl
+  infer_points=11      candidates per context dimension the agent was trained to vary
+  infer_estimate=mean  mean (posterior-weighted) | argmax
+  infer_forget=1.0     decay of the accumulated evidence per step (1 = none)
+  infer_warmup=0       steps the agent acts with the default context first
 Writes <run dir>/eval.jsonl: one row per (agent, context) with every episode's return.
 """
 
@@ -18,6 +24,9 @@ import os
 import sys
 
 KEYS = {"episodes": int, "deterministic": bool, "random": bool, "seed": int}
+KEYS |= {"context": str, "infer_points": int, "infer_estimate": str}
+KEYS |= {"infer_forget": float, "infer_warmup": int}
+CONTEXT_SOURCES = ("given", "inferred")
 
 
 def _parse(argv: list[str]) -> tuple[list[str], dict]:
@@ -28,6 +37,11 @@ def _parse(argv: list[str]) -> tuple[list[str], dict]:
     dirs, opts = cli.parse_script_args(argv, KEYS, "eval.py", prefix="eval.")
     if opts.get("episodes", 50) < 1:
         raise C.ConfigError(f"episodes must be >= 1, got {opts['episodes']}")
+    source = opts.get("context", "given")
+    if source not in CONTEXT_SOURCES:
+        raise C.ConfigError(f"context={source!r}: choose given or inferred")
+    if source != "inferred" and any(k.startswith("infer_") for k in opts):
+        raise C.ConfigError("infer_* options need context=inferred")
     for d in dirs:
         cli.read_run_config(d)
     return dirs, opts
@@ -70,6 +84,8 @@ def main(argv: list[str]) -> int:
     from mjx_dreamer import eval_run
 
     io.enable_compile_cache()
+    if opts.get("context") == "inferred":
+        return _inferred(dirs, opts)
     for d in dirs:
         try:
             info = eval_run.evaluate_run(
@@ -88,6 +104,47 @@ def main(argv: list[str]) -> int:
         print(
             f"{d}: {info['agents']} agents x {info['contexts']} contexts x "
             f"{info['episodes']} episodes in {info['seconds']:.1f} s -> {eval_run.EVAL_FILE}"
+        )
+    return cli.OK
+
+
+def _inferred(dirs: list[str], opts: dict) -> int:
+    """context=inferred: every run's agents, the context inferred -> <run>/infer.jsonl."""
+    from mjx_dreamer import cli, infer, infer_eval, io
+
+    spec = infer.InferSpec(
+        points=opts.get("infer_points", 11),
+        forget=opts.get("infer_forget", 1.0),
+        estimate=opts.get("infer_estimate", "mean"),
+        warmup=opts.get("infer_warmup", 0),
+    )
+    try:  # before anything is compiled
+        infer.check_spec(spec)
+        for d in dirs:
+            infer_eval.check_run(d)
+    except ValueError as e:
+        cli.error(e)
+        return cli.BAD_INPUT
+    for d in dirs:
+        try:
+            info = infer_eval.evaluate_inferred(
+                d,
+                episodes=opts.get("episodes", 50),
+                deterministic=opts.get("deterministic", False),
+                seed=opts.get("seed", 0),
+                spec=spec,
+            )
+        except io.CheckpointError as e:
+            cli.error(e)
+            return cli.BAD_INPUT
+        except ValueError as e:
+            cli.error(e)
+            return cli.FAILED
+        print(
+            f"{d}: {info['agents']} agents x {info['contexts']} contexts x "
+            f"{info['episodes']} episodes, context inferred over "
+            f"{info['candidates']} candidates in {info['seconds']:.1f} s -> "
+            f"{infer_eval.INFER_FILE}"
         )
     return cli.OK
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -18,6 +18,9 @@ Array = jax.Array
 class EvalOut(NamedTuple):
     returns: Array  # [G, K, E] f32 episode returns (G agents, K contexts, E episodes)
     lengths: Array  # [G, K, E] i32 episode lengths (env steps after the reset row)
+    estimates: Any = (
+        None  # infer.EstimateRecord [G, K, E, ...] with an inferred context
+    )
 
 
 class EvalCarry(NamedTuple):
@@ -38,17 +41,29 @@ def make_evaluate(
     random_policy: bool = False,
     steps: int | None = None,
     mesh=None,
+    infer=None,
 ):
     """Build jitted evaluate(params[G], contexts[G, K, C], keys[G, 2]) -> EvalOut.
 
     `steps` caps the scan (default: the whole episode); unfinished episodes report 0.
-    `mesh` (sharding.agent_mesh) splits the agents over devices.
+    `mesh` (sharding.agent_mesh) splits the agents over devices. `infer`
+    (infer.InferredPolicy) acts with the context inferred from the episode instead of
+    the true one: then evaluate(..., candidates[G, M, C]) also returns the estimates.
     """
     # The reset row is given; episode_length steps reach the time limit.
     steps = steps or env.episode_length
     step = rollout.make_step(env, agent, random_policy, deterministic)
+    step_all = jax.vmap(env.step)
 
-    def one_agent(params: AgentParams, contexts: Array, key: Array) -> EvalOut:
+    def inferred_step(params, cands, carry: rollout.ActCarry, key):
+        """The acting step with the context estimated from the episode so far."""
+        st = carry.env_state
+        pc, action = infer.act(params, cands, carry.policy, st, key, deterministic)
+        # As rollout's step: a zero action on is_last rows (the env resets next).
+        action = jnp.where(st.is_last[:, None], 0.0, action)
+        return rollout.ActCarry(step_all(st, action), pc)
+
+    def one_agent(params: AgentParams, contexts: Array, key: Array, cands=None):
         k_reset, k_loop = jax.random.split(key)
         num_contexts = contexts.shape[0]
         # Each env's pool is its single fixed context: [K*E, 1, C].
@@ -57,7 +72,10 @@ def make_evaluate(
 
         def body(c: EvalCarry, _) -> tuple[EvalCarry, None]:
             key, k_act = jax.random.split(c.key)
-            act, _ = step(params, c.act, k_act)
+            if infer is None:
+                act, _ = step(params, c.act, k_act)
+            else:
+                act = inferred_step(params, cands, c.act, k_act)
             st = act.env_state
             # Mask each episode after its first is_last (the env would reset next).
             finish = st.is_last & ~c.done
@@ -69,8 +87,11 @@ def make_evaluate(
                 key=key,
             ), None
 
+        act0 = rollout.initial(env, agent, params, k_reset, pools)
+        if infer is not None:
+            act0 = act0._replace(policy=infer.init(params, cands, n))
         init = EvalCarry(
-            act=rollout.initial(env, agent, params, k_reset, pools),
+            act=act0,
             done=jnp.zeros((n,), bool),
             returns=jnp.zeros((n,), jnp.float32),
             lengths=jnp.zeros((n,), jnp.int32),
@@ -78,6 +99,10 @@ def make_evaluate(
         )
         out, _ = jax.lax.scan(body, init, None, steps)
         shape = (num_contexts, episodes)
-        return EvalOut(out.returns.reshape(shape), out.lengths.reshape(shape))
+        est = None
+        if infer is not None:
+            rec = out.act.policy.record
+            est = jax.tree.map(lambda x: x.reshape(shape + x.shape[1:]), rec)
+        return EvalOut(out.returns.reshape(shape), out.lengths.reshape(shape), est)
 
     return over_agents(one_agent, mesh)

@@ -20,6 +20,7 @@ from collections import defaultdict
 
 import numpy as np
 
+from mjx_dreamer import report_infer
 from mjx_dreamer import report_plots as plots
 from mjx_dreamer import scoring as sc
 
@@ -242,6 +243,9 @@ def build_report(
     if expert not in EXPERT_MODES:
         raise ReportError(f"expert={expert!r}: choose {' or '.join(EXPERT_MODES)}")
     rows, files = load_rows(eval_files)
+    rows, inferred = report_infer.split_rows(rows)  # context=inferred rows apart
+    more, infer_files = report_infer.find_rows(eval_files)
+    inferred += more
     if not rows:
         raise ReportError(f"no evaluation rows in {', '.join(files) or 'the inputs'}")
     notes: list[str] = []
@@ -295,6 +299,9 @@ def build_report(
     _write_tables(out_dir, out, comps)
     plots.plot_returns(out_dir, comps, spaces, experts)
     plots.plot_aggregate(out_dir, out)
+    if inferred:  # inference.md, inference.json, infer_*.png
+        args = (out_dir, inferred, rows, spaces, experts, tie, policy, reps, seed)
+        out["inferred"] = report_infer.write(*args) | {"files": infer_files}
     return out
 
 
