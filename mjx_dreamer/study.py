@@ -41,10 +41,11 @@ class Block(NamedTuple):
     steps: int = 0  # env steps per agent; 0 = the paper's budget
 
 
+# cRSSM second: a block cut short still holds the paper's method and its two baselines.
 _MODES = (
     Program("hidden", "hidden", "default," + SETTINGS),  # default agents ride along
-    Program("concat", "concat", SETTINGS),
     Program("crssm", "crssm", SETTINGS),
+    Program("concat", "concat", SETTINGS),
 )
 BLOCKS = {
     "cartpole-features": Block("cartpole", "features", "max", _MODES),
