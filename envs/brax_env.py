@@ -5,6 +5,7 @@ Brax's wrappers own the episode logic: ``EpisodeWrapper`` adds the time limit an
 ``brax.envs.training.wrap`` each env keeps the context drawn at its ``reset`` (brax
 re-draws only when the trainer calls ``reset`` again, e.g. ``num_resets_per_eval``);
 our own ``envs.episode.make_env`` is the wrapper that changes context per episode.
+brax is an optional extra: ``pip install -e '.[brax]'``.
 """
 
 from __future__ import annotations

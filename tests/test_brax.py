@@ -4,11 +4,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from brax.envs.wrappers import training as brax_training
-from brax.training.agents.ppo import train as ppo
 
-from envs import cartpole as cp
-from envs.brax_env import BraxAdapter, ensure_brax_jax_compat
+pytest.importorskip("brax")  # the optional extra: pip install -e '.[brax]'
+from brax.envs.wrappers import training as brax_training  # noqa: E402
+from brax.training.agents.ppo import train as ppo  # noqa: E402
+
+from envs import cartpole as cp  # noqa: E402
+from envs.brax_env import BraxAdapter, ensure_brax_jax_compat  # noqa: E402
 
 POOL = jnp.float32([[9.8, 0.5], [4.9, 0.35], [14.7, 0.75], [19.6, 1.0]])
 
