@@ -236,10 +236,11 @@ def test_which_networks_read_the_context(mode):
             assert diff == 0.0, (mode, name, diff)
 
 
+SLOW = pytest.mark.slow  # the other variants: pytest -m slow (CI runs them)
 CASES = [
     ("crssm", "discrete", False),
-    ("hidden", "continuous", False),
-    ("concat", "discrete", True),
+    pytest.param("hidden", "continuous", False, marks=SLOW),
+    pytest.param("concat", "discrete", True, marks=SLOW),
 ]
 
 
@@ -323,6 +324,7 @@ def test_act(space):
         assert float(jnp.abs(rand).max()) <= 1.0
 
 
+@pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_vmapped_update_matches_separate():
     cfg, agent, update, _ = build("crssm")
     keys = jax.random.split(jax.random.PRNGKey(7), 6)
@@ -343,6 +345,7 @@ def test_vmapped_update_matches_separate():
             )
 
 
+@pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_bfloat16_compute_keeps_float32_params_and_the_same_losses():
     # docs/method.md 6.3: bf16 compute, f32 params; the GPU preset runs this way.
     cfg, agent, _, _ = build("crssm", "continuous")

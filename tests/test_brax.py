@@ -81,6 +81,7 @@ def test_wrapped_env_pushes_cart_terminates_and_auto_resets():
         assert int(steps_seen[t_done[i], i]) == t_done[i] + 1
 
 
+@pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_brax_ppo_trains_on_cartpole():
     ensure_brax_jax_compat()
     make_policy, params, metrics = ppo.train(

@@ -47,6 +47,7 @@ def _cli(*args):
     return run_cli("dream.py", *args, env=env)
 
 
+@pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_cli_end_to_end(pixel_run, tmp_path):
     out = tmp_path / "out"
     r = _cli(
@@ -81,6 +82,7 @@ def test_cli_end_to_end(pixel_run, tmp_path):
             assert p["length"]["true"] == pytest.approx(p["factual"][1], abs=0.03)
 
 
+@pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_cli_errors_are_one_line(pixel_run, tmp_path):
     r = _cli(pixel_run, "contex=0.1")
     assert r.returncode == 2 and "did you mean 'contexts'" in r.stderr
@@ -188,6 +190,7 @@ def _rows(B=1, T=8, obs=4, pixels=True):
     )
 
 
+@pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_conditioning_changes_crssm_dreams_not_hidden():
     out = {}
     for mode in ("crssm", "hidden"):
@@ -236,6 +239,7 @@ def _batch(key, B=4, T=16):
     )
 
 
+@pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_counterfactual_fraction_off_is_bit_identical_and_on_changes_actor():
     agent, update = _vector_update()
     state = jax.jit(agent.init)(jax.random.PRNGKey(0))  # eager init is slower

@@ -111,6 +111,7 @@ def test_missing_and_corrupt_checkpoints_are_one_line_errors(run_dir, tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
+@pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_random_rows_are_the_same_whatever_the_run(run_dir, tmp_path):
     # The baseline's rows: seeds 0,42,1337,13,71 at the 20 expert contexts, on one
     # device, so a run with other seeds, agents or devices writes the same rows.
@@ -157,6 +158,7 @@ def test_expert_set_is_twenty_contexts_per_seed():
     assert [s.seed for s in specs[:20]] == [0] * 20
 
 
+@pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_sharded_evaluation_equals_one_device(run_dir):
     from mjx_dreamer.evaluate import make_evaluate
 

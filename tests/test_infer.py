@@ -125,6 +125,7 @@ def test_one_true_candidate_reproduces_the_given_evaluation(loaded):
     np.testing.assert_array_equal(inferred.estimates.end[0, 0], cands[0].repeat(6, 0))
 
 
+@pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_grid_rows_in_their_own_file_and_given_rows_unchanged(run_dir):
     eval_run.evaluate_run(run_dir, episodes=1, random_baseline=False, seed=1)
     path = os.path.join(run_dir, eval_run.EVAL_FILE)
@@ -175,7 +176,10 @@ def test_cli_bad_options_and_context_free_agents(run_dir, tmp_path):
         assert len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
-@pytest.mark.parametrize("mode", ["concat", "crssm"])
+@pytest.mark.parametrize(
+    "mode",
+    [pytest.param("concat", marks=pytest.mark.slow), "crssm"],  # slow: -m slow
+)
 def test_every_candidate_is_filtered_and_scored_under_its_own_context(mode):
     """Fresh debug agent, no training: K chains that differ only by their context."""
     from mjx_dreamer import config as C
@@ -214,6 +218,7 @@ def test_every_candidate_is_filtered_and_scored_under_its_own_context(mode):
     np.testing.assert_allclose(est, w @ cands, rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_sharded_inferred_evaluation_equals_one_device():
     from mjx_dreamer import config as C
     from mjx_dreamer.agent import make_agent

@@ -77,7 +77,12 @@ def reference_evaluate(env, agent, episodes, deterministic, random_policy, steps
 
 
 @pytest.mark.parametrize(
-    "deterministic,random_policy", [(False, False), (True, False), (False, True)]
+    "deterministic,random_policy",
+    [
+        (False, False),
+        pytest.param(True, False, marks=pytest.mark.slow),  # pytest -m slow (CI)
+        pytest.param(False, True, marks=pytest.mark.slow),
+    ],
 )
 def test_shared_step_reproduces_the_old_evaluation(deterministic, random_policy):
     env, agent, params = setup()

@@ -80,6 +80,7 @@ def test_resume_is_bit_exact(full_run, tmp_path):
     assert [r["env_steps"] for r in rows] == [PREFILL + i * CHUNK for i in range(4)]
 
 
+@pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_agent_in_batch_equals_agent_alone(full_run, tmp_path):
     alone = _train(tmp_path, "alone", [f"steps={PREFILL + 3 * CHUNK}", "seeds=42"])
     batched, _ = _leaves(full_run)
@@ -95,6 +96,7 @@ def test_agent_in_batch_equals_agent_alone(full_run, tmp_path):
     assert worst < 1e-4, worst
 
 
+@pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_sharded_run_equals_one_device_run(full_run, tmp_path):
     # conftest exposes 2 XLA host devices: the 2-agent full_run was split over them.
     assert io.read_jsonl(os.path.join(full_run, "metrics.jsonl"))[0]["devices"] == 2
@@ -116,6 +118,7 @@ def _assert_same_checkpoint(run_a, run_b, atol=1e-4):
             np.testing.assert_array_equal(a[k], b[k], err_msg=f"leaf {k}")
 
 
+@pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_two_processes_equal_one_process(full_run, tmp_path):
     # jax.distributed: 2 processes with one CPU device each train the 2 agents of
     # full_run (one process, 2 devices); only process 0 writes the run dir.
