@@ -23,6 +23,17 @@ def method(mode: str, setting: str) -> str:
     return "default" if mode == "hidden" and setting == "default" else mode
 
 
+def grid_indexer(space):
+    """(grid [84, C], index(ctx) -> (grid row or -1, its changed dims or None))."""
+    grid, changed = space.grid()
+
+    def grid_index(ctx):
+        hit = np.where(np.all(np.isclose(grid, ctx, atol=1e-6), axis=1))[0]
+        return (int(hit[0]), list(changed[hit[0]])) if len(hit) else (-1, None)
+
+    return grid, grid_index
+
+
 def _rows(base: dict, contexts, returns, lengths, grid_index) -> list[dict]:
     out = []
     for k, ctx in enumerate(contexts):
@@ -56,12 +67,7 @@ def evaluate_run(
     run = load_run(run_dir)
     cfg, env, specs, meta = run.cfg, run.env, run.specs, run.meta
     space = env.contexts
-    grid, changed = space.grid()
-
-    def grid_index(ctx):
-        hit = np.where(np.all(np.isclose(grid, ctx, atol=1e-6), axis=1))[0]
-        return (int(hit[0]), list(changed[hit[0]])) if len(hit) else (-1, None)
-
+    grid, grid_index = grid_indexer(space)
     experts_only = all(s.setting == "specific" for s in specs)
     if experts_only:
         contexts = np.asarray([[s.context] for s in specs], np.float32)  # [G, 1, C]

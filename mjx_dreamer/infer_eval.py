@@ -17,7 +17,7 @@ import jax
 import numpy as np
 
 from mjx_dreamer import infer, io, sharding
-from mjx_dreamer.eval_run import _rows
+from mjx_dreamer.eval_run import _rows, grid_indexer
 from mjx_dreamer.evaluate import make_evaluate
 from mjx_dreamer.runs import load_run
 
@@ -96,12 +96,7 @@ def evaluate_inferred(
     run = load_run(run_dir)
     cfg, env, specs, meta = run.cfg, run.env, run.specs, run.meta
     space = env.contexts
-    grid, changed = space.grid()
-
-    def grid_index(ctx):
-        hit = np.where(np.all(np.isclose(grid, ctx, atol=1e-6), axis=1))[0]
-        return (int(hit[0]), list(changed[hit[0]])) if len(hit) else (-1, None)
-
+    grid, grid_index = grid_indexer(space)
     cands = infer.agent_candidates(space, [s.setting for s in specs], spec.points)
     contexts = np.broadcast_to(grid, (len(specs), *grid.shape))
     keys = jax.random.split(jax.random.PRNGKey(seed), len(specs))
