@@ -1,0 +1,313 @@
+"""Our training update against the official DreamerV3 1.5.0's, alternated on one machine.
+
+    bash bench/peer_setup.sh                      # once: the peer's own venv
+    python bench/peer.py --pairs 5 --steps 3      # A/B/A/B, writes bench/results/peer-*.json
+    python bench/peer.py --variant fast:xla=--xla_cpu_use_thunk_runtime=false ...
+
+Two long-lived worker processes are started and compiled once: the peer's train step
+(bench/peer_step.py in the peer venv) and ours (this file with --worker, `env=walker
+model=small`, one agent as the training program vmaps it). Each pair then times `steps`
+warm updates of the peer and of ours, one after the other, and keeps the median of each;
+the ratio of a pair is peer seconds / our seconds (> 1: ours is faster). Only pairs
+measured in one run are compared. Both get a batch of 16 x 64 windows of random
+inputs of the same shapes (24 vector inputs, 6 actions; ours also gets 2 context
+inputs), float32, on the CPU.
+
+--variant NAME:xla=FLAGS:env=K=V,...:OVERRIDES adds another of our workers (extra XLA
+flags, environment variables, config overrides), alternated in each pair as well.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+PEER_VENV = os.environ.get(
+    "PEER_VENV", os.path.expanduser("~/.cache/mjx_dreamer_peer/venv")
+)
+
+
+def say(out, obj: dict) -> None:
+    out.write("@@ " + json.dumps(obj) + "\n")
+    out.flush()
+
+
+def ours_worker(batch: int, length: int, overrides: list[str]) -> None:
+    """Our side of the protocol of bench/peer_step.py (steps N / profile DIR / quit)."""
+    out, sys.stdout = sys.stdout, sys.stderr
+    from mjx_dreamer.sharding import use_host_devices
+
+    use_host_devices()  # as bench/train.py and the CLI
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import envs
+    from mjx_dreamer import config as C
+    from mjx_dreamer.agent import make_agent
+    from mjx_dreamer.replay import Transition
+    from mjx_dreamer.sharding import over_agents
+
+    t0 = time.time()
+    cfg = C.parse(
+        ["env=walker", "model=small", f"train.batch={batch}", f"train.length={length}"]
+        + overrides
+    )
+    env = envs.from_config(cfg.env)
+    agent = make_agent(
+        cfg, env.obs_size, env.action_size, env.discrete, env.pixels, env.contexts.dim
+    )
+    rng = np.random.default_rng(0)
+    G, B, T = 1, batch, length  # one agent, vmapped as the training program runs it
+    is_first = np.zeros((G, B, T), bool)
+    is_first[:, :, 0] = True
+    batch_ = Transition(
+        obs=rng.normal(size=(G, B, T, env.obs_size)).astype(np.float32),
+        image=np.zeros((G, B, T, 0), np.uint8),
+        action=rng.uniform(-1, 1, (G, B, T, env.action_size)).astype(np.float32),
+        reward=rng.uniform(0, 1, (G, B, T)).astype(np.float32),
+        is_first=is_first,
+        is_last=np.zeros((G, B, T), bool),
+        is_terminal=np.zeros((G, B, T), bool),
+        context=rng.uniform(-1, 1, (G, B, T, env.contexts.dim)).astype(np.float32),
+    )
+    batch_ = jax.device_put(batch_)
+    init = over_agents(agent.init, None)
+    state = init(jax.random.split(jax.random.PRNGKey(0), G))
+    update = over_agents(agent.update, None, donate=True)
+    keys = jax.random.split(jax.random.PRNGKey(1), G)
+
+    def step():
+        nonlocal state, keys
+        t = time.perf_counter()
+        state, metrics = update(state, batch_, keys)
+        jax.block_until_ready((state, metrics))
+        keys = jax.vmap(lambda k: jax.random.split(k)[0])(keys)
+        return time.perf_counter() - t
+
+    step()
+    step()
+    count = lambda tree: int(sum(np.prod(x.shape[1:]) for x in jax.tree.leaves(tree)))
+    say(
+        out,
+        {
+            "ready": True,
+            "compile_s": time.time() - t0,
+            "obs": env.obs_size,
+            "context": env.contexts.dim,
+            "params": {
+                "wm": count(state.wm),
+                "actor": count(state.actor),
+                "critic": count(state.critic),
+            },
+            "versions": {"jax": jax.__version__},
+            "xla_flags": os.environ.get("XLA_FLAGS", ""),
+            "overrides": overrides,
+            "dtype": str(jnp.float32.dtype),
+        },
+    )
+    for line in sys.stdin:
+        cmd = line.split()
+        if not cmd or cmd[0] == "quit":
+            break
+        if cmd[0] == "steps":
+            say(out, {"times": [step() for _ in range(int(cmd[1]))]})
+        elif cmd[0] == "profile":
+            with jax.profiler.trace(cmd[1]):
+                for _ in range(3):
+                    step()
+            say(out, {"trace": cmd[1]})
+
+
+class Worker:
+    """One long-lived timing process speaking the '@@' line protocol."""
+
+    def __init__(self, name: str, argv: list[str], env: dict, log: str):
+        self.name, self.log = name, open(log, "w")
+        self.proc = subprocess.Popen(
+            argv,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self.log,
+            env=env,
+            text=True,
+            cwd=ROOT,
+        )
+
+    def read(self) -> dict:
+        for line in self.proc.stdout:
+            if line.startswith("@@ "):
+                return json.loads(line[3:])
+        raise RuntimeError(f"{self.name} worker ended; see {self.log.name}")
+
+    def ask(self, cmd: str) -> dict:
+        self.proc.stdin.write(cmd + "\n")
+        self.proc.stdin.flush()
+        return self.read()
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.stdin.write("quit\n")
+            self.proc.stdin.close()
+            self.proc.wait(timeout=60)
+
+
+def parse_variant(spec: str) -> tuple[str, str, dict, list[str]]:
+    """NAME[:xla=FLAGS][:env=K=V,K=V][:OVERRIDE ...] -> (name, xla, env, overrides)."""
+    name, *parts = spec.split(":")
+    xla, env, overrides = "", {}, []
+    for p in parts:
+        if p.startswith("xla="):
+            xla = p[4:]
+        elif p.startswith("env="):
+            env.update(kv.split("=", 1) for kv in p[4:].split(",") if kv)
+        elif p:
+            overrides += p.split()
+    return name, xla, env, overrides
+
+
+def machine() -> dict:
+    cpu = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(x.split(":", 1)[1].strip() for x in f if "model name" in x)
+    except (OSError, StopIteration):
+        pass
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "load_avg_at_start": os.getloadavg(),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--pairs", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=3, help="warm updates per timing")
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--length", type=int, default=64)
+    ap.add_argument("--variant", action="append", default=[])
+    ap.add_argument("--profile", default="", help="folder for jax.profiler traces")
+    ap.add_argument("--out", default=os.path.join(ROOT, "bench", "results"))
+    ap.add_argument("--suffix", default="")
+    ap.add_argument("overrides", nargs="*")
+    args = ap.parse_args()
+    if args.worker:
+        return ours_worker(args.batch, args.length, args.overrides)
+    peer_py = os.path.join(PEER_VENV, "bin", "python")
+    if not os.path.exists(peer_py):
+        print(f"error: no peer venv at {PEER_VENV}; run bash bench/peer_setup.sh", file=sys.stderr)
+        sys.exit(2)
+    from mjx_dreamer import config as C
+
+    try:
+        C.parse(["env=walker", "model=small", *args.overrides])
+        variants = [("ours", "", {}, args.overrides)] + [
+            parse_variant(v) for v in args.variant
+        ]
+        for v in variants[1:]:
+            C.parse(["env=walker", "model=small", *args.overrides, *v[3]])
+    except Exception as e:  # a bad override: one line, before any compile
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+
+    from bench.common import git_commit
+
+    logs = os.path.join(args.out, "peer-logs")
+    os.makedirs(logs, exist_ok=True)
+    base_env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    size = [str(args.batch), str(args.length)]
+    workers = [
+        Worker(
+            "peer",
+            [peer_py, os.path.join(ROOT, "bench", "peer_step.py"), *size],
+            {**base_env, "PYTHONPATH": ""},
+            os.path.join(logs, "peer.log"),
+        )
+    ]
+    for name, xla, env, overrides in variants:
+        cmd = [sys.executable, os.path.abspath(__file__), "--worker"]
+        cmd += ["--batch", size[0], "--length", size[1]]
+        e = {**base_env, **env}
+        if xla:
+            e["XLA_FLAGS"] = xla
+        workers.append(
+            Worker(name, cmd + args.overrides + overrides, e, os.path.join(logs, f"{name}.log"))
+        )
+    # Compile one at a time, so each compile has the machine to itself.
+    ready = {}
+    for w in workers:
+        ready[w.name] = w.read()
+        print(f"{w.name}: ready after {ready[w.name]['compile_s']:.0f} s", flush=True)
+    pairs = []
+    try:
+        for i in range(args.pairs):
+            row = {}
+            order = workers if i % 2 == 0 else workers[::-1]  # A B / B A
+            for w in order:
+                times = w.ask(f"steps {args.steps}")["times"]
+                row[w.name] = {"times_s": times, "median_s": statistics.median(times)}
+            for w in workers[1:]:
+                row[f"ratio_{w.name}"] = row["peer"]["median_s"] / row[w.name]["median_s"]
+            pairs.append(row)
+            print(
+                f"pair {i}: "
+                + "  ".join(f"{w.name} {row[w.name]['median_s']:.2f} s" for w in workers)
+                + "  "
+                + "  ".join(f"{k} {v:.2f}" for k, v in row.items() if k.startswith("ratio")),
+                flush=True,
+            )
+        if args.profile:
+            for w in workers:
+                w.ask(f"profile {os.path.abspath(os.path.join(args.profile, w.name))}")
+    finally:
+        for w in workers:
+            w.close()
+    summary = {}
+    for w in workers:
+        med = statistics.median(p[w.name]["median_s"] for p in pairs)
+        summary[w.name] = {"median_update_s": med, "updates_per_s": 1.0 / med}
+        if w.name != "peer":
+            ratios = [p[f"ratio_{w.name}"] for p in pairs]
+            summary[w.name]["median_ratio_vs_peer"] = statistics.median(ratios)
+            summary[w.name]["ratio_range"] = [min(ratios), max(ratios)]
+    date = time.strftime("%Y-%m-%d")
+    record = {
+        "command": "python " + " ".join(sys.argv),
+        "commit": git_commit(),
+        "date": date,
+        "machine": machine(),
+        "what": (
+            "warm train-step time, official DreamerV3 1.5.0 (peer) vs ours, config small, "
+            f"vector walker, batch {args.batch} x {args.length}, float32, CPU; each pair "
+            f"times {args.steps} updates of each worker back to back (order alternating); "
+            "ratio = peer s / ours s"
+        ),
+        "workers": {
+            w.name: {**ready[w.name], "argv": w.proc.args[1:]} for w in workers
+        },
+        "variants": {n: {"xla": x, "env": e, "overrides": o} for n, x, e, o in variants},
+        "pairs": pairs,
+        "summary": summary,
+    }
+    path = os.path.join(args.out, f"peer{args.suffix}-cpu-{date}.json")
+    with open(path, "w") as f:
+        json.dump(record, f, indent=1)
+    for name, s in summary.items():
+        extra = f"  ratio {s['median_ratio_vs_peer']:.2f}" if name != "peer" else ""
+        print(f"{name}: {s['updates_per_s']:.3f} updates/s{extra}")
+    print("wrote", path)
+
+
+if __name__ == "__main__":
+    main()
