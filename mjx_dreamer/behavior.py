@@ -124,19 +124,29 @@ def make_behavior(
         return dists.twohot_mean(critic.apply({"params": params}, feat), bins)
 
     def imagine(actor_params, wm_params, critic_params, start, context, n0, key):
-        """Roll H steps from start [M] with pi(sg s_k) -> ImagTraj [H+1, M]."""
+        """Roll H steps from start [M] with pi(sg s_k) -> (ImagTraj [H+1, M], pi_k).
+
+        pi_k is the policy's distribution at s_k as the rollout computed it (with the
+        actor's gradient), for the entropy term: running the actor on the same sg(s_k)
+        again costs as much as its forward and backward pass over the rollout.
+        """
         ctx = jnp.broadcast_to(context, (H + 1,) + context.shape)
 
         def act(state, k):
             feat = sg(wm.features(state, context))  # the action keeps its gradient
-            return dists.action_sample(policy(actor_params, feat), k)
+            dist = policy(actor_params, feat)
+            return dists.action_sample(dist, k), dist
 
-        states, actions = wm.imagine(wm_params, start, act, context, H, key)
-        reward = wm.reward(wm_params, states, ctx)
-        cont = wm.cont(wm_params, states, ctx).at[0].set(n0)
+        states, actions, dist = wm.imagine_aux(wm_params, start, act, context, H, key)
+        # reward[0] is never read and cont[0] is n0: the heads run on s_1..s_H only.
+        later = jax.tree.map(lambda x: x[1:], states)
+        reward = wm.reward(wm_params, later, ctx[1:])
+        reward = jnp.concatenate([jnp.zeros_like(reward[:1]), reward], 0)
+        cont = wm.cont(wm_params, later, ctx[1:])
+        cont = jnp.concatenate([n0[None].astype(cont.dtype), cont], 0)
         weight = return_weights(cont, gamma)
         val = value(critic_params, wm.features(states, ctx))
-        return ImagTraj(states, actions, reward, cont, weight, val, ctx)
+        return ImagTraj(states, actions, reward, cont, weight, val, ctx), dist
 
     def actor_loss(
         actor_params, wm_params, critic_params, start, context, n0, lo, hi, key
@@ -146,19 +156,22 @@ def make_behavior(
         chex.assert_shape(n0, start.deter.shape[:1])
         # REINFORCE needs no gradient through the rollout: cut it at the params.
         roll_params = sg(actor_params) if discrete else actor_params
-        traj = imagine(roll_params, wm_params, critic_params, start, context, n0, key)
+        traj, rollout_dist = imagine(
+            roll_params, wm_params, critic_params, start, context, n0, key
+        )
         ret = lambda_return(traj.reward, traj.cont, traj.value, gamma, lam)
         lo, hi = retnorm_update(
             lo, hi, ret, m.retnorm_decay, m.retnorm_lo, m.retnorm_hi
         )
         scale = retnorm_scale(lo, hi, m.retnorm_limit)
         adv = (ret - traj.value[:-1]) / scale  # offsets cancel: (R - lo)/S - (v - lo)/S
-        feat = sg(wm.features(traj.state, traj.context))[:-1]
-        dist = policy(actor_params, feat)
-        if discrete:
+        if discrete:  # the rollout ran on sg(params): evaluate pi with its gradient
+            feat = sg(wm.features(traj.state, traj.context))[:-1]
+            dist = policy(actor_params, feat)
             logpi = dists.action_log_prob(dist, sg(traj.action[:-1]))
             pg = -logpi * sg(adv)
-        else:
+        else:  # pi(sg s_k) of the rollout: the same values and actor gradient
+            dist = jax.tree.map(lambda x: x[:-1], rollout_dist)
             pg = -adv
         ent = dists.action_entropy(dist)
         loss = (sg(traj.weight[:-1]) * (pg - m.actor_entropy * ent)).mean()

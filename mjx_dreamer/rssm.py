@@ -225,8 +225,30 @@ def imagine(
     unroll: int = 1,
 ) -> tuple[RSSMState, Array]:
     """Roll the prior from start [M, ...] with a_k = policy(s_k, key) -> [H+1, M, ...]."""
+    with_aux = lambda s, k: (policy(s, k), ())
+    states, actions, _ = imagine_aux(
+        rssm, params, start, with_aux, context, horizon, key, unroll
+    )
+    return states, actions
+
+
+def imagine_aux(
+    rssm: RSSM,
+    params: Any,
+    start: RSSMState,
+    policy: Callable[[RSSMState, Array], tuple[Array, Any]],
+    context: Array,
+    horizon: int,
+    key: Array,
+    unroll: int = 1,
+) -> tuple[RSSMState, Array, Any]:
+    """As imagine, with (a_k, aux_k) = policy(s_k, key) -> (states, actions, aux) [H+1, M].
+
+    aux is whatever else the policy computed at s_k (e.g. the action distribution), so
+    the caller need not run the policy network over the rollout a second time.
+    """
     k_first, k_scan = jax.random.split(key)
-    action0 = policy(start, k_first)
+    action0, aux0 = policy(start, k_first)
 
     def step(carry, k):
         state, action = carry
@@ -234,13 +256,19 @@ def imagine(
         state = rssm.apply(
             {"params": params}, state, action, context, k_img, method=RSSM.img_step
         )
-        action = policy(state, k_act)
-        return (state, action), (state, action)
+        action, aux = policy(state, k_act)
+        return (state, action), (state, action, aux)
 
     keys = jax.random.split(k_scan, horizon)
-    _, (states, actions) = jax.lax.scan(step, (start, action0), keys, unroll=unroll)
+    _, (states, actions, aux) = jax.lax.scan(
+        step, (start, action0), keys, unroll=unroll
+    )
     cat = lambda x0, xs: jnp.concatenate([x0[None], xs], 0)
-    return jax.tree.map(cat, start, states), cat(action0, actions)
+    return (
+        jax.tree.map(cat, start, states),
+        cat(action0, actions),
+        jax.tree.map(cat, aux0, aux),
+    )
 
 
 def imagine_actions(

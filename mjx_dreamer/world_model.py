@@ -103,6 +103,8 @@ class WorldModel(NamedTuple):
     imagine: Callable  # (params, start [M], policy, context [M, C], horizon, key)
     imagine_with_actions: Callable  # (params, start [B], actions [H, B, A], c, key)
     loss: Callable  # (params, batch [B, T], key) -> (loss, (post [B, T], metrics))
+    # As imagine with policy -> (action, aux); also returns aux [H+1, M, ...].
+    imagine_aux: Callable
 
 
 def _time_major(x: Array) -> Array:
@@ -214,6 +216,11 @@ def make_world_model(
             rssm, params["rssm"], start, policy, context, horizon, key, m.scan_unroll
         )
 
+    def imagine_aux(params, start, policy, context, horizon, key):
+        return rssm_lib.imagine_aux(
+            rssm, params["rssm"], start, policy, context, horizon, key, m.scan_unroll
+        )
+
     def imagine_with_actions(params, start, actions, context, key):
         return rssm_lib.imagine_actions(
             rssm, params["rssm"], start, actions, context, key
@@ -266,4 +273,5 @@ def make_world_model(
         imagine=imagine,
         imagine_with_actions=imagine_with_actions,
         loss=loss,
+        imagine_aux=imagine_aux,
     )
