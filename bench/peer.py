@@ -14,7 +14,9 @@ inputs of the same shapes (24 vector inputs, 6 actions; ours also gets 2 context
 inputs), float32, on the CPU.
 
 --variant NAME:xla=FLAGS:env=K=V,...:OVERRIDES adds another of our workers (extra XLA
-flags, environment variables, config overrides), alternated in each pair as well.
+flags, environment variables, config overrides), alternated in each pair as well;
+env=MJX_DREAMER_ROOT=DIR times the package in DIR (e.g. `git archive` of an older
+commit) instead of this checkout's.
 """
 
 from __future__ import annotations
@@ -29,7 +31,8 @@ import sys
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
+# A worker may time another checkout of the package (e.g. the code before a change).
+sys.path.insert(0, os.environ.get("MJX_DREAMER_ROOT", ROOT))
 PEER_VENV = os.environ.get(
     "PEER_VENV", os.path.expanduser("~/.cache/mjx_dreamer_peer/venv")
 )
@@ -122,8 +125,7 @@ def ours_worker(batch: int, length: int, overrides: list[str]) -> None:
             say(out, {"times": [step() for _ in range(int(cmd[1]))]})
         elif cmd[0] == "profile":
             with jax.profiler.trace(cmd[1]):
-                for _ in range(3):
-                    step()
+                step()
             say(out, {"trace": cmd[1]})
 
 
@@ -206,7 +208,10 @@ def main() -> None:
         return ours_worker(args.batch, args.length, args.overrides)
     peer_py = os.path.join(PEER_VENV, "bin", "python")
     if not os.path.exists(peer_py):
-        print(f"error: no peer venv at {PEER_VENV}; run bash bench/peer_setup.sh", file=sys.stderr)
+        print(
+            f"error: no peer venv at {PEER_VENV}; run bash bench/peer_setup.sh",
+            file=sys.stderr,
+        )
         sys.exit(2)
     from mjx_dreamer import config as C
 
@@ -242,7 +247,12 @@ def main() -> None:
         if xla:
             e["XLA_FLAGS"] = xla
         workers.append(
-            Worker(name, cmd + args.overrides + overrides, e, os.path.join(logs, f"{name}.log"))
+            Worker(
+                name,
+                cmd + args.overrides + overrides,
+                e,
+                os.path.join(logs, f"{name}.log"),
+            )
         )
     # Compile one at a time, so each compile has the machine to itself.
     ready = {}
@@ -258,13 +268,19 @@ def main() -> None:
                 times = w.ask(f"steps {args.steps}")["times"]
                 row[w.name] = {"times_s": times, "median_s": statistics.median(times)}
             for w in workers[1:]:
-                row[f"ratio_{w.name}"] = row["peer"]["median_s"] / row[w.name]["median_s"]
+                row[f"ratio_{w.name}"] = (
+                    row["peer"]["median_s"] / row[w.name]["median_s"]
+                )
             pairs.append(row)
             print(
                 f"pair {i}: "
-                + "  ".join(f"{w.name} {row[w.name]['median_s']:.2f} s" for w in workers)
+                + "  ".join(
+                    f"{w.name} {row[w.name]['median_s']:.2f} s" for w in workers
+                )
                 + "  "
-                + "  ".join(f"{k} {v:.2f}" for k, v in row.items() if k.startswith("ratio")),
+                + "  ".join(
+                    f"{k} {v:.2f}" for k, v in row.items() if k.startswith("ratio")
+                ),
                 flush=True,
             )
         if args.profile:
@@ -296,7 +312,9 @@ def main() -> None:
         "workers": {
             w.name: {**ready[w.name], "argv": w.proc.args[1:]} for w in workers
         },
-        "variants": {n: {"xla": x, "env": e, "overrides": o} for n, x, e, o in variants},
+        "variants": {
+            n: {"xla": x, "env": e, "overrides": o} for n, x, e, o in variants
+        },
         "pairs": pairs,
         "summary": summary,
     }

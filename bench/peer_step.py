@@ -7,7 +7,7 @@ in three keys, 6 actions; no image), batch 16 x 64, compiles one train step, the
 answers lines on stdin:
 
     steps N      -> one line '@@ {"times": [...]}' with N warm train-step times in seconds
-    profile DIR  -> three steps under jax.profiler.trace(DIR), then '@@ {"trace": DIR}'
+    profile DIR  -> one step under jax.profiler.trace(DIR), then '@@ {"trace": DIR}'
     quit
 
 Everything the package prints goes to stderr; only '@@' lines are on stdout.
@@ -73,7 +73,9 @@ def build(batch: int, length: int, seed: int):
             data[k] = rng.normal(size=shape).astype(s.dtype)
     data["is_first"][:, 0] = True
     sizes = {
-        k: int(np.prod(s.shape)) for k, s in obs_space.items() if not k.startswith("is_")
+        k: int(np.prod(s.shape))
+        for k, s in obs_space.items()
+        if not k.startswith("is_")
     }
     params = {k: int(v) for k, v in dreamerv3.jaxutils.Optimizer.PARAM_COUNTS.items()}
     env.close()
@@ -121,8 +123,7 @@ def main() -> None:
             say({"times": [step() for _ in range(int(cmd[1]))]})
         elif cmd[0] == "profile":
             with jax.profiler.trace(cmd[1]):
-                for _ in range(3):
-                    step()
+                step()
             say({"trace": cmd[1]})
 
 

@@ -1,0 +1,199 @@
+"""Per-op time of a jax.profiler CPU trace, grouped by HLO op kind and by source line.
+
+    python bench/xla_profile.py TRACE_DIR [--hlo DUMP_DIR] [--top 25] [--json OUT]
+
+Reads the newest *.xplane.pb under TRACE_DIR (jax 0.10 writes one event per executed
+thunk; jax 0.4.13 does with XLA_FLAGS=--xla_cpu_enable_xprof_traceme=true) and sums
+each event's exclusive time (its duration less that of the events nested in it on the
+same thread). With --hlo (an --xla_dump_to folder with --xla_dump_hlo_as_text), each
+op is also attributed to the source line in its metadata, and fusions to the kind of
+their root instruction.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import glob
+import json
+import os
+import re
+
+COUNTS: collections.Counter = collections.Counter()  # executions per op name
+SKIP = ("$", "ThunkExecutor", "PjitFunction", "TfrtCpuExecutable", "ThreadpoolListener")
+SKIP += ("CommonPjRt", "end: ", "PjRt", "Execute")
+
+
+def exclusive(path: str) -> collections.Counter:
+    """op name -> exclusive ns, summed over the host threads."""
+    from jax.profiler import ProfileData
+
+    total = collections.Counter()
+    for plane in ProfileData.from_file(path).planes:
+        if plane.name != "/host:CPU":
+            continue
+        for line in plane.lines:
+            evs = sorted(
+                ((e.start_ns, e.duration_ns, e.name) for e in line.events),
+                key=lambda e: (e[0], -e[1]),
+            )
+            stack: list[list] = []  # [end, name, duration, child ns]
+            for start, dur, name in [*evs, (float("inf"), 0.0, "")]:
+                while stack and stack[-1][0] <= start:
+                    _, n, d, child = stack.pop()
+                    total[n] += max(0.0, d - child)
+                    COUNTS[n] += 1
+                    if stack:
+                        stack[-1][3] += d
+                stack.append([start + dur, name, dur, 0.0])
+    return total
+
+
+def hlo_index(dump: str) -> dict[str, tuple[str, str, float]]:
+    """instruction -> (kind, where, dot FLOPs) from the largest after-opt HLO text.
+
+    kind is the op, or fusion(<root op>); where is the source line or op_name of the
+    instruction (of its first dot for fusions holding dots); FLOPs count 2 M N K of
+    every dot inside (fusions included).
+    """
+    files = glob.glob(os.path.join(dump, "*after_optimizations.txt"))
+    if not files:
+        return {}
+    text = open(max(files, key=os.path.getsize)).read()  # the update
+    inst = re.compile(r"\s*(ROOT )?%?([\w.\-]+) = (\w+)\[([\d,]*)\]\S* ([\w\-]+)\((.*)")
+    shapes, comps, owner = {}, collections.defaultdict(list), {}
+    comp = None
+    for line in text.splitlines():
+        head = re.match(r"^(?:ENTRY )?%?([\w.\-]+) [^=]*\{$", line)
+        if head:
+            comp = head.group(1)
+            continue
+        m = inst.match(line)
+        if not m:
+            continue
+        root, name, _, dims, op, rest = m.groups()
+        shape = [int(d) for d in dims.split(",") if d]
+        shapes[name] = shape
+        opn = re.search(r'op_name="([^"]+)"', rest)
+        src = re.search(r'source_file="([^"]+)" source_line=(\d+)', rest)
+        where = (
+            f"{os.path.basename(src.group(1))}:{src.group(2)}"
+            if src
+            else (opn.group(1) if opn else "?")
+        )
+        calls = re.search(r"calls=%?([\w.\-]+)", rest)
+        flops = 0.0
+        if op == "dot":
+            lhs = re.match(r"%?([\w.\-]+)", rest).group(1)
+            con = re.search(r"lhs_contracting_dims=\{([\d,]*)\}", rest)
+            k = 1
+            for d in con.group(1).split(",") if con and con.group(1) else []:
+                k *= shapes.get(lhs, [1] * (int(d) + 1))[int(d)]
+            flops = 2.0 * k * float(max(1, _prod(shape)))
+        comps[comp].append((name, op, where, calls.group(1) if calls else None, flops))
+        owner[name] = (root is not None, comp)
+
+    def info(c: str, seen: frozenset = frozenset()) -> tuple[str, str, float]:
+        root_op, first_dot, total, any_where = "?", "", 0.0, "?"
+        seen = seen | {c}
+        for name, op, where, sub, flops in comps.get(c, []):
+            if owner[name][0]:
+                root_op = op
+            if any_where == "?" or ("Dense" in where and "Dense" not in any_where):
+                any_where = where
+            if sub and sub not in seen:
+                _, w, f = info(sub, seen)
+                total += f
+                first_dot = first_dot or (w if f else "")
+            if op == "dot":
+                total += flops
+                first_dot = first_dot or (where if where != "?" else "")
+        return root_op, first_dot or any_where, total
+
+    out = {}
+    for items in comps.values():
+        for name, op, where, sub, flops in items:
+            if sub and op == "fusion":
+                root_op, dot_where, f = info(sub)
+                out[name] = (f"fusion({root_op})", dot_where or where, f)
+            else:
+                out[name] = (op, where, flops)
+    return out
+
+
+def _prod(xs) -> int:
+    n = 1
+    for x in xs:
+        n *= x
+    return n
+
+
+def _short(where: str) -> str:
+    """The last few module scopes of an op_name (enough to tell which network)."""
+    return "/".join(where.split("/")[-5:])
+
+
+def kind_of(name: str) -> str:
+    base = re.sub(r"\.\d+$", "", name.replace(".clone", ""))
+    return re.sub(r"\.\d+", "", base)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("trace")
+    ap.add_argument("--hlo", default="")
+    ap.add_argument("--top", type=int, default=25)
+    ap.add_argument("--json", default="")
+    args = ap.parse_args()
+    path = sorted(
+        glob.glob(os.path.join(args.trace, "**", "*.xplane.pb"), recursive=True)
+    )[-1]
+    times = exclusive(path)
+    times = collections.Counter(
+        {k: v for k, v in times.items() if not k.startswith(SKIP) and v > 0}
+    )
+    index = hlo_index(args.hlo) if args.hlo else {}
+    total = sum(times.values())
+    by_kind, by_src = collections.Counter(), collections.Counter()
+    dot_ns = dot_flops = 0.0
+    rows = []
+    for name, ns in times.items():
+        kind, where, flops = index.get(name, (kind_of(name), "?", 0.0))
+        flops *= COUNTS[name]  # the trace holds one update: every execution of it
+        if flops:
+            kind = "dot or fusion with dots"
+            dot_ns, dot_flops = dot_ns + ns, dot_flops + flops
+        by_kind[kind] += ns
+        by_src[_short(where)] += ns
+        rows.append((ns, name, flops, _short(where)))
+    print(f"{path}\nop time {total / 1e9:.2f} s (exclusive, all threads)")
+    if dot_flops:
+        print(
+            f"dots: {dot_ns / 1e9:.2f} s for {dot_flops / 1e9:.1f} GFLOP executed "
+            f"({dot_flops / dot_ns:.1f} GFLOP/s)"
+        )
+    print("\n-- top ops --")
+    for ns, name, flops, where in sorted(rows, reverse=True)[: args.top]:
+        rate = f"{flops / ns:6.1f} GFLOP/s" if flops else " " * 14
+        print(f"{ns / 1e6:10.1f} ms {100 * ns / total:5.1f}%  {rate}  {name}  {where}")
+    for title, c in (("kind", by_kind), ("source", by_src)):
+        print(f"\n-- top {title}s --")
+        for k, v in c.most_common(args.top):
+            print(f"{v / 1e6:10.1f} ms {100 * v / total:5.1f}%  {k}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(
+                {
+                    "trace": path,
+                    "total_s": total / 1e9,
+                    "by_kind_ms": {k: v / 1e6 for k, v in by_kind.most_common(40)},
+                    "by_source_ms": {k: v / 1e6 for k, v in by_src.most_common(40)},
+                    "top_ops_ms": {k: v / 1e6 for k, v in times.most_common(40)},
+                },
+                f,
+                indent=1,
+            )
+
+
+if __name__ == "__main__":
+    main()
