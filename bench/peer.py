@@ -28,6 +28,7 @@ import platform
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -202,6 +203,11 @@ def main() -> None:
     ap.add_argument("--profile", default="", help="folder for jax.profiler traces")
     ap.add_argument("--out", default=os.path.join(ROOT, "bench", "results"))
     ap.add_argument("--suffix", default="")
+    ap.add_argument(
+        "--logs",
+        default=os.path.join(tempfile.gettempdir(), "mjx_dreamer_peer_logs"),
+        help="the workers' stderr",
+    )
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args()
     if args.worker:
@@ -228,16 +234,15 @@ def main() -> None:
 
     from bench.common import git_commit
 
-    logs = os.path.join(args.out, "peer-logs")
+    logs = args.logs
     os.makedirs(logs, exist_ok=True)
     base_env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     size = [str(args.batch), str(args.length)]
-    workers = [
-        Worker(
+    specs = [
+        (
             "peer",
             [peer_py, os.path.join(ROOT, "bench", "peer_step.py"), *size],
             {**base_env, "PYTHONPATH": ""},
-            os.path.join(logs, "peer.log"),
         )
     ]
     for name, xla, env, overrides in variants:
@@ -246,19 +251,14 @@ def main() -> None:
         e = {**base_env, **env}
         if xla:
             e["XLA_FLAGS"] = xla
-        workers.append(
-            Worker(
-                name,
-                cmd + args.overrides + overrides,
-                e,
-                os.path.join(logs, f"{name}.log"),
-            )
-        )
-    # Compile one at a time, so each compile has the machine to itself.
-    ready = {}
-    for w in workers:
-        ready[w.name] = w.read()
-        print(f"{w.name}: ready after {ready[w.name]['compile_s']:.0f} s", flush=True)
+        specs.append((name, cmd + args.overrides + overrides, e))
+    # Started and compiled one at a time, so each compile has the machine to itself.
+    workers, ready = [], {}
+    for name, argv, env in specs:
+        w = Worker(name, argv, env, os.path.join(logs, f"{name}.log"))
+        workers.append(w)
+        ready[name] = w.read()
+        print(f"{name}: ready after {ready[name]['compile_s']:.0f} s", flush=True)
     pairs = []
     try:
         for i in range(args.pairs):
@@ -289,6 +289,8 @@ def main() -> None:
     finally:
         for w in workers:
             w.close()
+    if not pairs:
+        return
     summary = {}
     for w in workers:
         med = statistics.median(p[w.name]["median_s"] for p in pairs)

@@ -1,9 +1,11 @@
 """Per-op time of a jax.profiler CPU trace, grouped by HLO op kind and by source line.
 
     python bench/xla_profile.py TRACE_DIR [--hlo DUMP_DIR] [--top 25] [--json OUT]
+    python bench/xla_profile.py --flops DUMP_DIR     # dot FLOPs of one update
 
 Reads the newest *.xplane.pb under TRACE_DIR (jax 0.10 writes one event per executed
-thunk; jax 0.4.13 does with XLA_FLAGS=--xla_cpu_enable_xprof_traceme=true) and sums
+thunk; jax 0.4.13 only with XLA_FLAGS=--xla_cpu_enable_xprof_traceme=true, and its
+trace of one full-size DreamerV3 train step outgrew 24 GB of memory) and sums
 each event's exclusive time (its duration less that of the events nested in it on the
 same thread). With --hlo (an --xla_dump_to folder with --xla_dump_hlo_as_text), each
 op is also attributed to the source line in its metadata, and fusions to the kind of
@@ -19,7 +21,6 @@ import json
 import os
 import re
 
-COUNTS: collections.Counter = collections.Counter()  # executions per op name
 SKIP = ("$", "ThunkExecutor", "PjitFunction", "TfrtCpuExecutable", "ThreadpoolListener")
 SKIP += ("CommonPjRt", "end: ", "PjRt", "Execute")
 
@@ -42,7 +43,6 @@ def exclusive(path: str) -> collections.Counter:
                 while stack and stack[-1][0] <= start:
                     _, n, d, child = stack.pop()
                     total[n] += max(0.0, d - child)
-                    COUNTS[n] += 1
                     if stack:
                         stack[-1][3] += d
                 stack.append([start + dur, name, dur, 0.0])
@@ -64,7 +64,7 @@ def hlo_index(dump: str) -> dict[str, tuple[str, str, float]]:
     shapes, comps, owner = {}, collections.defaultdict(list), {}
     comp = None
     for line in text.splitlines():
-        head = re.match(r"^(?:ENTRY )?%?([\w.\-]+) [^=]*\{$", line)
+        head = re.match(r"^(?:ENTRY )?%?([\w.\-]+) [^=]*\{$", _uncomment(line))
         if head:
             comp = head.group(1)
             continue
@@ -121,6 +121,84 @@ def hlo_index(dump: str) -> dict[str, tuple[str, str, float]]:
     return out
 
 
+def static_flops(dump: str) -> float:
+    """Dot FLOPs of one execution of the largest module, while bodies times trip count.
+
+    The trip count is XLA's known_trip_count where given (jax 0.10), else the largest
+    integer constant of the loop condition (the scan length; jax 0.4.13 dumps).
+    """
+    files = glob.glob(os.path.join(dump, "*after_optimizations.txt"))
+    text = open(max(files, key=os.path.getsize)).read()
+    inst = re.compile(
+        r"\s*(?:ROOT )?%?([\w.\-]+) = (\w+)\[([\d,]*)\]\S* ([\w\-]+)\((.*)"
+    )
+    tup = re.compile(
+        r"\s*(?:ROOT )?%?([\w.\-]+) = \(.*\) (while|call|conditional)\((.*)"
+    )
+    comps, shapes, comp = collections.defaultdict(list), {}, None
+    for line in text.splitlines():
+        head = re.match(r"^(?:ENTRY )?%?([\w.\-]+) [^=]*\{$", _uncomment(line))
+        if head:
+            comp = head.group(1)
+            continue
+        m = inst.match(line)
+        if m:
+            name, _, dims, op, rest = m.groups()
+            shapes[name] = [int(d) for d in dims.split(",") if d]
+            comps[comp].append((name, op, rest))
+            continue
+        m = tup.match(line)
+        if m:
+            comps[comp].append((m.group(1), m.group(2), m.group(3)))
+
+    def trips(rest: str) -> int:
+        known = re.search(r'known_trip_count":\{"n":"(\d+)"', rest)
+        if known:
+            return int(known.group(1))
+        cond = re.search(r"condition=%?([\w.\-]+)", rest).group(1)
+        consts = [
+            int(c)
+            for _, op, r in comps[cond]
+            if op == "constant"
+            for c in re.findall(r"^(-?\d+)\)", r)
+        ]
+        return max(consts, default=1)
+
+    def total(c: str, seen: frozenset = frozenset()) -> float:
+        f = 0.0
+        for name, op, rest in comps.get(c, []):
+            if op == "dot":
+                lhs = re.match(r"%?([\w.\-]+)", rest).group(1)
+                con = re.search(r"lhs_contracting_dims=\{([\d,]*)\}", rest)
+                k = 1
+                for d in con.group(1).split(",") if con and con.group(1) else []:
+                    k *= shapes.get(lhs, [1] * (int(d) + 1))[int(d)]
+                f += 2.0 * k * max(1, _prod(shapes.get(name, [])))
+            elif op == "while":
+                body = re.search(r"body=%?([\w.\-]+)", rest).group(1)
+                if body not in seen:
+                    f += trips(rest) * total(body, seen | {body})
+            else:
+                for sub in re.findall(
+                    r"(?:calls|to_apply|branch_computations)=\{?%?([\w.\-]+)", rest
+                ):
+                    if sub not in seen and op in (
+                        "fusion",
+                        "call",
+                        "conditional",
+                        "custom-call",
+                    ):
+                        f += total(sub, seen | {sub})
+        return f
+
+    entry = re.search(r"^ENTRY %?([\w.\-]+)", text, re.M).group(1)
+    return total(entry)
+
+
+def _uncomment(line: str) -> str:
+    return re.sub(r"/\*.*?\*/", "", line)
+
+
 def _prod(xs) -> int:
     n = 1
     for x in xs:
@@ -140,11 +218,16 @@ def kind_of(name: str) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("trace")
+    ap.add_argument("trace", nargs="?", default="")
+    ap.add_argument("--flops", default="", help="HLO dump: print static dot FLOPs")
     ap.add_argument("--hlo", default="")
     ap.add_argument("--top", type=int, default=25)
     ap.add_argument("--json", default="")
     args = ap.parse_args()
+    if args.flops:
+        print(f"{static_flops(args.flops) / 1e9:.1f} GFLOP in dots per execution")
+        if not args.trace:
+            return
     path = sorted(
         glob.glob(os.path.join(args.trace, "**", "*.xplane.pb"), recursive=True)
     )[-1]
@@ -155,27 +238,18 @@ def main() -> None:
     index = hlo_index(args.hlo) if args.hlo else {}
     total = sum(times.values())
     by_kind, by_src = collections.Counter(), collections.Counter()
-    dot_ns = dot_flops = 0.0
     rows = []
     for name, ns in times.items():
         kind, where, flops = index.get(name, (kind_of(name), "?", 0.0))
-        flops *= COUNTS[name]  # the trace holds one update: every execution of it
         if flops:
-            kind = "dot or fusion with dots"
-            dot_ns, dot_flops = dot_ns + ns, dot_flops + flops
+            kind = "dot, or fusion with dots"
         by_kind[kind] += ns
         by_src[_short(where)] += ns
-        rows.append((ns, name, flops, _short(where)))
+        rows.append((ns, name, _short(where)))
     print(f"{path}\nop time {total / 1e9:.2f} s (exclusive, all threads)")
-    if dot_flops:
-        print(
-            f"dots: {dot_ns / 1e9:.2f} s for {dot_flops / 1e9:.1f} GFLOP executed "
-            f"({dot_flops / dot_ns:.1f} GFLOP/s)"
-        )
     print("\n-- top ops --")
-    for ns, name, flops, where in sorted(rows, reverse=True)[: args.top]:
-        rate = f"{flops / ns:6.1f} GFLOP/s" if flops else " " * 14
-        print(f"{ns / 1e6:10.1f} ms {100 * ns / total:5.1f}%  {rate}  {name}  {where}")
+    for ns, name, where in sorted(rows, reverse=True)[: args.top]:
+        print(f"{ns / 1e6:10.1f} ms {100 * ns / total:5.1f}%  {name}  {where}")
     for title, c in (("kind", by_kind), ("source", by_src)):
         print(f"\n-- top {title}s --")
         for k, v in c.most_common(args.top):
