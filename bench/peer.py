@@ -2,7 +2,7 @@
 
     bash bench/peer_setup.sh                      # once: the peer's own venv
     python bench/peer.py --pairs 5 --steps 3      # A/B/A/B, writes bench/results/peer-*.json
-    python bench/peer.py --variant fast:xla=--xla_cpu_use_thunk_runtime=false ...
+    python bench/peer.py --variant noynn:xla=--xla_cpu_experimental_ynn_fusion_type= ...
 
 Two long-lived worker processes are started and compiled once: the peer's train step
 (bench/peer_step.py in the peer venv) and ours (this file with --worker, `env=walker
