@@ -98,6 +98,8 @@ class WorldModel(NamedTuple):
     imagine: Callable  # (params, start [M], policy, context [M, C], horizon, key)
     imagine_with_actions: Callable  # (params, start [B], actions [H, B, A], c, key)
     loss: Callable  # (params, batch [B, T], key) -> (loss, (post [B, T], metrics))
+    # As imagine with policy -> (action, aux); also returns aux [H+1, M, ...].
+    imagine_aux: Callable
 
 
 def weighted_loss(losses: dict[str, Array], scales: dict[str, float]) -> Array:
@@ -240,6 +242,11 @@ def make_world_model(
             rssm, params["rssm"], start, policy, context, horizon, key, m.scan_unroll
         )
 
+    def imagine_aux(params, start, policy, context, horizon, key):
+        return rssm_lib.imagine_aux(
+            rssm, params["rssm"], start, policy, context, horizon, key, m.scan_unroll
+        )
+
     def imagine_with_actions(params, start, actions, context, key):
         return rssm_lib.imagine_actions(
             rssm, params["rssm"], start, actions, context, key
@@ -293,4 +300,5 @@ def make_world_model(
         imagine=imagine,
         imagine_with_actions=imagine_with_actions,
         loss=loss,
+        imagine_aux=imagine_aux,
     )
