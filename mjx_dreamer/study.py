@@ -150,7 +150,7 @@ def run(opts: dict, overrides: list[str]) -> dict:
         if os.path.exists(os.path.join(d, eval_run.EVAL_FILE)):
             print(f"[study] {p.name}: evaluated already, skipped", flush=True)
             continue
-        resume = os.path.exists(os.path.join(d, "checkpoint.msgpack"))
+        resume = os.path.exists(os.path.join(d, io.CHECKPOINT))
         argv = [f"resume={d}"] if resume else program_args(opts, p, overrides)
         print(f"[study] {p.name}: {'resume' if resume else 'train'} {' '.join(argv)}")
         t0 = time.time()
