@@ -86,31 +86,42 @@ def main(argv: list[str]) -> int:
     io.enable_compile_cache()
     if opts.get("context") == "inferred":
         return _inferred(dirs, opts)
+
+    def given(d: str) -> str:
+        info = eval_run.evaluate_run(
+            d,
+            episodes=opts.get("episodes", 50),
+            deterministic=opts.get("deterministic", False),
+            random_baseline=opts.get("random", True),
+            seed=opts.get("seed", 0),
+        )
+        return (
+            f"{d}: {info['agents']} agents x {info['contexts']} contexts x "
+            f"{info['episodes']} episodes in {info['seconds']:.1f} s -> {eval_run.EVAL_FILE}"
+        )
+
+    return _each(dirs, given)
+
+
+def _each(dirs: list[str], evaluate) -> int:
+    """evaluate(d) -> its line, for every run dir; errors as one line and exit code."""
+    from mjx_dreamer import cli, io
+
     for d in dirs:
         try:
-            info = eval_run.evaluate_run(
-                d,
-                episodes=opts.get("episodes", 50),
-                deterministic=opts.get("deterministic", False),
-                random_baseline=opts.get("random", True),
-                seed=opts.get("seed", 0),
-            )
+            print(evaluate(d))
         except io.CheckpointError as e:  # e.g. a checkpoint the config does not fit
             cli.error(e)
             return cli.BAD_INPUT
         except ValueError as e:
             cli.error(e)
             return cli.FAILED
-        print(
-            f"{d}: {info['agents']} agents x {info['contexts']} contexts x "
-            f"{info['episodes']} episodes in {info['seconds']:.1f} s -> {eval_run.EVAL_FILE}"
-        )
     return cli.OK
 
 
 def _inferred(dirs: list[str], opts: dict) -> int:
     """context=inferred: every run's agents, the context inferred -> <run>/infer.jsonl."""
-    from mjx_dreamer import cli, infer, infer_eval, io
+    from mjx_dreamer import cli, infer, infer_eval
 
     spec = infer.InferSpec(
         points=opts.get("infer_points", 11),
@@ -125,28 +136,23 @@ def _inferred(dirs: list[str], opts: dict) -> int:
     except ValueError as e:
         cli.error(e)
         return cli.BAD_INPUT
-    for d in dirs:
-        try:
-            info = infer_eval.evaluate_inferred(
-                d,
-                episodes=opts.get("episodes", 50),
-                deterministic=opts.get("deterministic", False),
-                seed=opts.get("seed", 0),
-                spec=spec,
-            )
-        except io.CheckpointError as e:
-            cli.error(e)
-            return cli.BAD_INPUT
-        except ValueError as e:
-            cli.error(e)
-            return cli.FAILED
-        print(
+
+    def inferred(d: str) -> str:
+        info = infer_eval.evaluate_inferred(
+            d,
+            episodes=opts.get("episodes", 50),
+            deterministic=opts.get("deterministic", False),
+            seed=opts.get("seed", 0),
+            spec=spec,
+        )
+        return (
             f"{d}: {info['agents']} agents x {info['contexts']} contexts x "
             f"{info['episodes']} episodes, context inferred over "
             f"{info['candidates']} candidates in {info['seconds']:.1f} s -> "
             f"{infer_eval.INFER_FILE}"
         )
-    return cli.OK
+
+    return _each(dirs, inferred)
 
 
 if __name__ == "__main__":
