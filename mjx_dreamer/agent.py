@@ -95,6 +95,32 @@ def counterfactual_contexts(
     return jnp.where(mask[:, None], sampled, context), mask
 
 
+def apply_gradients(
+    tx: optax.GradientTransformation, grads: Params, opt: optax.OptState, params: Params
+) -> tuple[Params, optax.OptState]:
+    """One optimiser step -> (params, opt state)."""
+    upd, opt = tx.update(grads, opt, params)
+    return optax.apply_updates(params, upd), opt
+
+
+def slow_critic_ema(
+    critic: Params, slow: Params, updates: Array, fraction: float
+) -> Params:
+    """Slow critic: a copy at the first update, afterwards an EMA with ``fraction``."""
+    mix = jnp.where(updates == 0, 1.0, fraction)
+    return jax.tree.map(lambda s, d: mix * s + (1.0 - mix) * d, critic, slow)
+
+
+def imagination_starts(
+    post: RSSMState, batch: Transition
+) -> tuple[RSSMState, Array, Array]:
+    """Every posterior state of a [B, T] batch as a start -> (start [M], context [M, C],
+    continue weight n0 [M]) with M = B * T; the starts carry no gradient."""
+    flat = lambda x: sg(x).reshape((-1,) + x.shape[2:])
+    n0 = 1.0 - flat(batch.is_terminal).astype(jnp.float32)
+    return jax.tree.map(flat, post), flat(batch.context), n0
+
+
 def make_agent(
     cfg: Config,
     obs_size: int,
@@ -183,14 +209,9 @@ def make_agent(
         wm_grad = jax.value_and_grad(wm.loss, has_aux=True)
         (_, (post, metrics)), grads = wm_grad(state.wm, batch, k_wm)
         metrics["wm/grad_norm"] = optax.tree.norm(grads)
-        upd, wm_opt = wm_tx.update(grads, state.wm_opt, state.wm)
-        wm_params = optax.apply_updates(state.wm, upd)
+        wm_params, wm_opt = apply_gradients(wm_tx, grads, state.wm_opt, state.wm)
 
-        # Imagination starts: every posterior state of the batch, M = B * T.
-        flat = lambda x: sg(x).reshape((-1,) + x.shape[2:])
-        start = jax.tree.map(flat, post)
-        context = flat(batch.context)
-        n0 = 1.0 - flat(batch.is_terminal).astype(jnp.float32)
+        start, context, n0 = imagination_starts(post, batch)
         cf_metrics = {}
         if m.counterfactual_fraction > 0.0:  # static: off draws no extra keys
             k_cf = jax.random.fold_in(key, 1)
@@ -205,19 +226,18 @@ def make_agent(
             state.actor, wm_params, state.critic, *args
         )
         a_metrics["actor/grad_norm"] = optax.tree.norm(grads)
-        upd, actor_opt = actor_tx.update(grads, state.actor_opt, state.actor)
-        actor = optax.apply_updates(state.actor, upd)
+        actor, actor_opt = apply_gradients(
+            actor_tx, grads, state.actor_opt, state.actor
+        )
 
         critic_grad = jax.value_and_grad(beh.critic_loss, has_aux=True)
         (_, c_metrics), grads = critic_grad(state.critic, state.slow_critic, traj, ret)
         c_metrics["critic/grad_norm"] = optax.tree.norm(grads)
-        upd, critic_opt = critic_tx.update(grads, state.critic_opt, state.critic)
-        critic = optax.apply_updates(state.critic, upd)
-
-        # Slow critic: the first update copies, afterwards an EMA with fraction 0.02.
-        mix = jnp.where(state.updates == 0, 1.0, m.slow_critic_fraction)
-        slow = jax.tree.map(
-            lambda s, d: mix * s + (1.0 - mix) * d, critic, state.slow_critic
+        critic, critic_opt = apply_gradients(
+            critic_tx, grads, state.critic_opt, state.critic
+        )
+        slow = slow_critic_ema(
+            critic, state.slow_critic, state.updates, m.slow_critic_fraction
         )
         new_state = AgentState(
             wm=wm_params,

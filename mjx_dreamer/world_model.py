@@ -112,6 +112,28 @@ def weighted_loss(losses: dict[str, Array], scales: dict[str, float]) -> Array:
     return sum(scales[k] * v for k, v in losses.items()).mean()
 
 
+def reconstruction_losses(
+    preds: dict[str, Array], targets: dict[str, Array]
+) -> dict[str, Array]:
+    """Per-key decoder losses [T, B]: MSE on pixels, symlog MSE on vectors."""
+    return {
+        k: dists.image_mse(preds[k], t)
+        if k == "image"
+        else dists.symlog_mse(preds[k], t)
+        for k, t in targets.items()
+    }
+
+
+def kl_losses(
+    post_logit: Array, prior_logit: Array, free_bits: float
+) -> dict[str, Array]:
+    """KL balancing [T, B]: ``dyn`` trains the prior, ``rep`` the posterior."""
+    # Free bits clip the KL summed over latents per (t, b), before any averaging.
+    dyn = dists.cat_kl(sg(post_logit), prior_logit)
+    rep = dists.cat_kl(post_logit, sg(prior_logit))
+    return {"dyn": jnp.maximum(free_bits, dyn), "rep": jnp.maximum(free_bits, rep)}
+
+
 def _time_major(x: Array) -> Array:
     return jnp.swapaxes(x, 0, 1)
 
@@ -204,12 +226,8 @@ def make_world_model(
         prior) without free bits; the context target of concat is left out (not observed)."""
         preds = decoder.apply({"params": params["decoder"]}, features(post, context))
         targets = decoder_targets(obs, image, context, mode, pixels)
-        out = {}
-        for k, target in targets.items():
-            if k == "image":
-                out[k] = -dists.image_mse(preds[k], target)
-            elif k != "context":
-                out[k] = -dists.symlog_mse(preds[k], target)
+        targets.pop("context", None)
+        out = {k: -v for k, v in reconstruction_losses(preds, targets).items()}
         logits = reward_logits(params, post, context)
         out["reward"] = dists.twohot_log_prob(logits, reward, bins)
         prior = rssm.apply({"params": params["rssm"]}, post.deter, method=RSSM.prior)
@@ -258,27 +276,16 @@ def make_world_model(
         context = data.context
         preds = decoder.apply({"params": params["decoder"]}, features(post, context))
         targets = decoder_targets(data.obs, data.image, context, mode, pixels)
-        losses = {}
-        for k, target in targets.items():
-            if k == "image":
-                losses[k] = dists.image_mse(preds[k], target)
-            else:
-                losses[k] = dists.symlog_mse(preds[k], target)
+        losses = reconstruction_losses(preds, targets)
         logits = reward_logits(params, post, context)
         losses["reward"] = -dists.twohot_log_prob(logits, data.reward, bins)
         n = 1.0 - data.is_terminal.astype(jnp.float32)
         losses["cont"] = -dists.bernoulli_log_prob(cont_logit(params, post, context), n)
-        # KL balancing: dyn trains the prior, rep the posterior; free bits on the
-        # KL summed over latents, per (t, b) before averaging.
-        kl = dists.cat_kl(post.logit, prior.logit)
-        dyn = dists.cat_kl(sg(post.logit), prior.logit)
-        rep = dists.cat_kl(post.logit, sg(prior.logit))
-        losses["dyn"] = jnp.maximum(m.free_bits, dyn)
-        losses["rep"] = jnp.maximum(m.free_bits, rep)
+        losses |= kl_losses(post.logit, prior.logit, m.free_bits)
         total = weighted_loss(losses, scales)
         metrics = {f"wm/loss_{k}": v.mean() for k, v in losses.items()}
         metrics["wm/loss"] = total
-        metrics["wm/kl"] = kl.mean()
+        metrics["wm/kl"] = dists.cat_kl(post.logit, prior.logit).mean()
         metrics["wm/post_ent"] = dists.cat_entropy(post.logit).sum(-1).mean()
         metrics["wm/prior_ent"] = dists.cat_entropy(prior.logit).sum(-1).mean()
         metrics["wm/reward_pred"] = dists.twohot_mean(logits, bins).mean()

@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_dreamer import dists
+from mjx_dreamer.agent import slow_critic_ema
 from mjx_dreamer.behavior import (
     lambda_return,
     retnorm_scale,
@@ -13,6 +14,7 @@ from mjx_dreamer.behavior import (
     return_weights,
 )
 from mjx_dreamer.nets import ImageDecoder, Upsample, symexp, symlog
+from mjx_dreamer.world_model import kl_losses, reconstruction_losses
 
 
 def test_symlog_symexp_inverse():
@@ -165,6 +167,44 @@ def test_kl_summed_over_latents_and_free_bits():
     assert float(dists.cat_kl(lhs, close).max()) < 1.0
     np.testing.assert_allclose(jax.grad(free)(close), 0.0)
     assert float(jnp.abs(jax.grad(free)(rhs)).max()) > 0
+
+
+def test_kl_balancing_routes_gradients_and_clips_at_free_bits():
+    k1, k2 = jax.random.split(jax.random.PRNGKey(6))
+    post, prior = jax.random.normal(k1, (4, 8, 8)), jax.random.normal(k2, (4, 8, 8))
+    out = kl_losses(post, prior, 1.0)
+    np.testing.assert_allclose(out["dyn"], jnp.maximum(1.0, dists.cat_kl(post, prior)))
+    np.testing.assert_allclose(out["rep"], out["dyn"])  # same value, other gradient
+    # dyn trains only the prior, rep only the posterior.
+    dyn = jax.grad(lambda a, b: kl_losses(a, b, 1.0)["dyn"].sum(), (0, 1))(post, prior)
+    rep = jax.grad(lambda a, b: kl_losses(a, b, 1.0)["rep"].sum(), (0, 1))(post, prior)
+    assert float(jnp.abs(dyn[0]).max()) == 0 and float(jnp.abs(dyn[1]).max()) > 0
+    assert float(jnp.abs(rep[1]).max()) == 0 and float(jnp.abs(rep[0]).max()) > 0
+    # Far above the clip everywhere: a huge free-bits value flattens both.
+    flat = kl_losses(post, prior, 1e6)
+    np.testing.assert_allclose(flat["dyn"], 1e6)
+
+
+def test_reconstruction_losses_pick_the_loss_per_key():
+    pred, target = jnp.full((2, 3, 4), 0.5), jnp.full((2, 3, 4), 3.0)
+    img_pred = jnp.full((2, 3, 8, 8, 3), 0.5)
+    img = jnp.full((2, 3, 8, 8, 3), 255, jnp.uint8)
+    out = reconstruction_losses(
+        {"obs": pred, "image": img_pred}, {"obs": target, "image": img}
+    )
+    # Vectors: the prediction lives in symlog space; squared error summed over features.
+    ref = ((0.5 - np.log1p(3.0)) ** 2) * 4
+    np.testing.assert_allclose(out["obs"], ref, rtol=1e-6)
+    # Pixels: plain squared error against image / 255, summed: (0.5 - 1)^2 * 8 * 8 * 3.
+    np.testing.assert_allclose(out["image"], 48.0)
+
+
+def test_slow_critic_copies_first_then_moves_two_percent():
+    critic, slow = {"w": jnp.full(3, 1.0)}, {"w": jnp.full(3, 0.0)}
+    first = slow_critic_ema(critic, slow, jnp.asarray(0), 0.02)
+    np.testing.assert_allclose(first["w"], 1.0)
+    later = slow_critic_ema(critic, slow, jnp.asarray(5), 0.02)
+    np.testing.assert_allclose(later["w"], 0.02, rtol=1e-6)
 
 
 def test_actor_distributions():
