@@ -5,6 +5,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # As train.py does on a 2-core machine: 2-agent batches in the tests run sharded.
 from mjx_dreamer.sharding import use_host_devices  # noqa: E402
@@ -26,3 +28,29 @@ def run_cli(script, *args, timeout=300, env=None):
     return subprocess.run(
         cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout
     )
+
+
+# One tiny trained run shared by the training, evaluation and inference tests: the
+# debug preset's prefill (124 steps) and 3 chunks of 10 updates (40 steps), 2 agents
+# (split over the 2 devices), sampled gravity and pole length. Tests that alter a run
+# copy it first; the program compiles once per test session.
+DEBUG_RUN = [
+    "env=cartpole",
+    "model=debug",
+    "mode=crssm",
+    "setting=dual",
+    "train.chunk_iters=10",
+    "train.checkpoint_every=1",
+    "progress=false",
+]
+PREFILL, CHUNK = 124, 40
+
+
+@pytest.fixture(scope="session")
+def debug_run(tmp_path_factory):
+    """Path of the shared run: DEBUG_RUN, seeds 0 and 42, PREFILL + 3 * CHUNK steps."""
+    from mjx_dreamer import trainer
+
+    d = tmp_path_factory.mktemp("debug") / "run"
+    args = DEBUG_RUN + [f"steps={PREFILL + 3 * CHUNK}", "seeds=0,42", f"run_dir={d}"]
+    return trainer.train(trainer.resolve(args))

@@ -6,28 +6,14 @@ import os
 import jax
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import CHUNK, PREFILL, run_cli
 
-from mjx_dreamer import eval_run, io, runs, trainer
+from mjx_dreamer import eval_run, io, runs
 
 
-@pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
-    d = tmp_path_factory.mktemp("eval") / "run"
-    cfg = trainer.resolve(
-        [
-            "env=cartpole",
-            "model=debug",
-            "mode=crssm",
-            "setting=single_1",
-            "seeds=0,42",
-            "train.chunk_iters=10",
-            "steps=164",
-            "progress=false",
-            f"run_dir={d}",
-        ]
-    )
-    return trainer.train(cfg)
+@pytest.fixture
+def run_dir(debug_run):
+    return debug_run  # conftest: a 2-agent debug cRSSM run (setting=dual)
 
 
 def _rows(d):
@@ -35,7 +21,8 @@ def _rows(d):
 
 
 def test_grid_eval_rows_and_reproducibility(run_dir):
-    info = eval_run.evaluate_run(run_dir, episodes=3, seed=7)
+    # episodes=2 throughout this file: the grid program compiles once per episode count.
+    info = eval_run.evaluate_run(run_dir, episodes=2, seed=7)
     assert (info["agents"], info["contexts"]) == (2, 84)
     rows = _rows(run_dir)
     agents = [r for r in rows if r["policy"] == "sampled"]
@@ -45,18 +32,16 @@ def test_grid_eval_rows_and_reproducibility(run_dir):
     assert sorted({r["context_index"] for r in agents}) == list(range(84))
     for r in agents:
         assert (
-            len(r["returns"]) == 3
-            and r["mode"] == "crssm"
-            and r["setting"] == "single_1"
+            len(r["returns"]) == 2 and r["mode"] == "crssm" and r["setting"] == "dual"
         )
         # CartPole: reward 1 per step, so the return equals the episode length.
         assert r["returns"] == [float(x) for x in r["lengths"]]
         assert 1 <= min(r["lengths"]) and max(r["lengths"]) <= 500
     # A second evaluation with the same key replaces the file with identical numbers.
-    eval_run.evaluate_run(run_dir, episodes=3, seed=7)
+    eval_run.evaluate_run(run_dir, episodes=2, seed=7)
     assert _rows(run_dir) == rows
     # A different key gives different episodes.
-    eval_run.evaluate_run(run_dir, episodes=3, seed=8)
+    eval_run.evaluate_run(run_dir, episodes=2, seed=8)
     assert _rows(run_dir) != rows
 
 
@@ -69,7 +54,7 @@ def test_killed_evaluation_leaves_the_old_file_and_no_partial(run_dir, monkeypat
 
     monkeypatch.setattr(os, "replace", die)
     with pytest.raises(KeyboardInterrupt):
-        eval_run.evaluate_run(run_dir, episodes=3, random_baseline=False)
+        eval_run.evaluate_run(run_dir, episodes=2, random_baseline=False, seed=9)
     monkeypatch.undo()
     assert open(os.path.join(run_dir, eval_run.EVAL_FILE)).read() == before
     assert not [f for f in os.listdir(run_dir) if f.startswith(".eval.jsonl")]
@@ -210,7 +195,7 @@ def test_run_without_an_agent_file_loads_from_its_checkpoint(run_dir, tmp_path):
     shutil.copytree(run_dir, old)
     os.remove(old / runs.AGENT_FILE)  # as written before the agent file existed
     a, b = runs.load_run(run_dir), runs.load_run(str(old))
-    assert a.meta["env_steps"] == b.meta["env_steps"] == 164
+    assert a.meta["env_steps"] == b.meta["env_steps"] == PREFILL + 3 * CHUNK
     # The checkpoint's agent is the one the agent file holds (written at one save).
     for x, y in zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params), strict=True):
         np.testing.assert_array_equal(x, y)

@@ -19,8 +19,8 @@ SPACE = envs.context_space("cartpole")
 
 
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
-    """A debug-size cRSSM trained on sampled pole lengths (single_1)."""
+def trained_dir(tmp_path_factory):
+    """A debug-size cRSSM trained on sampled pole lengths (single_1), 1000 steps."""
     d = tmp_path_factory.mktemp("infer") / "run"
     cfg = trainer.resolve(
         [
@@ -39,8 +39,20 @@ def run_dir(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def loaded(run_dir):
-    return runs.load_run(run_dir)
+def trained(trained_dir):
+    return runs.load_run(trained_dir)
+
+
+@pytest.fixture
+def run_dir(debug_run):
+    return debug_run  # conftest: a 2-agent debug cRSSM run (setting=dual)
+
+
+@pytest.fixture(scope="module")
+def loaded(debug_run):
+    """The shared run's first agent (parameters with a leading agent axis of 1)."""
+    run = runs.load_run(debug_run)
+    return run._replace(params=jax.tree.map(lambda x: x[:1], run.params))
 
 
 def test_scores_accumulate_reset_and_estimate():
@@ -84,8 +96,9 @@ def test_candidates_span_the_eval_grid_and_fix_untrained_dims():
 LENGTHS_IN, LENGTHS_OUT = (0.4, 0.5, 0.7), (0.1, 0.2, 0.9, 1.0)
 
 
-def test_estimate_recovers_trained_context_in_and_out_of_range(loaded):
-    env, agent, params = loaded.env, loaded.agent, loaded.params
+@pytest.mark.slow  # learns for 1000 steps first: pytest -m slow (CI runs it)
+def test_estimate_recovers_trained_context_in_and_out_of_range(trained):
+    env, agent, params = trained.env, trained.agent, trained.params
     lengths = LENGTHS_IN + LENGTHS_OUT
     contexts = np.array([[[9.8, v] for v in lengths]], np.float32)
     cands = infer.agent_candidates(SPACE, ["single_1"], 11)
@@ -126,7 +139,8 @@ def test_one_true_candidate_reproduces_the_given_evaluation(loaded):
 
 
 @pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
-def test_grid_rows_in_their_own_file_and_given_rows_unchanged(run_dir):
+def test_grid_rows_in_their_own_file_and_given_rows_unchanged(trained_dir):
+    run_dir = trained_dir
     eval_run.evaluate_run(run_dir, episodes=1, random_baseline=False, seed=1)
     path = os.path.join(run_dir, eval_run.EVAL_FILE)
     before = open(path, "rb").read()

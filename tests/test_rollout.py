@@ -101,7 +101,9 @@ def test_step_row_is_the_replay_row():
     one = jax.tree.map(lambda x: x[0], params)
     space = env.contexts
     pools = jnp.asarray(_contexts(env)[0][:2]).repeat(3, 0)[:, None, :]  # [6, 1, C]
-    carry = rollout.initial(env, agent, one, jax.random.PRNGKey(1), pools)
+    # Jitted: op by op, the MJX reset alone takes about a minute on 2 cores.
+    initial = jax.jit(functools.partial(rollout.initial, env, agent))
+    carry = initial(one, jax.random.PRNGKey(1), pools)
     step = jax.jit(rollout.make_step(env, agent))
     # An env on its last row: its action is stored as zero, the carry keeps the chosen one.
     st = carry.env_state

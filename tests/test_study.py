@@ -25,6 +25,11 @@ def test_blocks_cover_table_1_and_share_default_with_hidden():
     assert all(
         c.model.deter == C.parse(["model=study"]).model.deter for c in cfgs.values()
     )
+    # Another preset in the overrides replaces model=study (the CPU protocol).
+    cpu = study.program_args(opts, b.programs[0], ["model=cpu"])
+    assert (
+        "model=study" not in cpu and C.parse(cpu).model == C.parse(["model=cpu"]).model
+    )
     walker = study.BLOCKS["walker-features"]
     assert walker.steps == 100_000 and walker.programs[-1].setting == "experts"
     # The default-context method is the hidden agent trained at the default context.

@@ -9,22 +9,12 @@ import sys
 import jax
 import numpy as np
 import pytest
-from conftest import ROOT, run_cli
+from conftest import CHUNK, DEBUG_RUN, PREFILL, ROOT, run_cli
 
 from mjx_dreamer import config as C
 from mjx_dreamer import io, runs, trainer
 
-# debug preset: prefill 15 + 64/4 = 31 iterations (124 steps); chunks of 10 iterations.
-BASE = [
-    "env=cartpole",
-    "model=debug",
-    "mode=crssm",
-    "setting=dual",
-    "train.chunk_iters=10",
-    "train.checkpoint_every=1",
-    "progress=false",
-]
-PREFILL, CHUNK = 124, 40
+BASE = DEBUG_RUN  # prefill 15 + 64/4 = 31 iterations (124 steps); chunks of 10
 
 
 def _train(tmp_path, name, extra):
@@ -37,10 +27,9 @@ def _leaves(run_dir):
     return stored.leaves, stored.meta
 
 
-@pytest.fixture(scope="module")
-def full_run(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("full")
-    return _train(tmp, "full", [f"steps={PREFILL + 3 * CHUNK}", "seeds=0,42"])
+@pytest.fixture
+def full_run(debug_run):
+    return debug_run
 
 
 def test_run_dir_contents_and_metrics(full_run):
@@ -170,7 +159,7 @@ def test_planted_nan_stops_and_keeps_last_good_checkpoint(tmp_path, monkeypatch)
 
     monkeypatch.setattr(trainer, "make_program", poisoned)
     with pytest.raises(trainer.NonFiniteError, match="non-finite loss"):
-        _train(tmp_path, "nan", [f"steps={PREFILL + 3 * CHUNK}"])
+        _train(tmp_path, "nan", [f"steps={PREFILL + 3 * CHUNK}", "seeds=0,42"])
     leaves, meta = _leaves(tmp_path / "nan")
     assert meta["chunk"] == 1
     assert all(np.isfinite(v).all() for v in leaves.values() if v.dtype.kind == "f")
