@@ -1,11 +1,16 @@
 """Contextual CartPole: a physically consistent MJX model and CARL's analytic step.
 
-Context = (gravity g, pole half-length L). ``dynamics="mjx"`` is the MuJoCo model of
-docs/method.md 9.1 (semi-implicit Euler, consistent m_p*L); ``dynamics="carl"`` is
-gym/CARL's explicit-Euler step with the frozen ``polemass_length`` quirk (same section).
+Context = (gravity g, pole half-length L). ``dynamics="mjx"`` is the MuJoCo model
+envs/xml/cartpole.xml of docs/method.md 9.1 (semi-implicit Euler, consistent m_p*L);
+``dynamics="carl"`` is gym/CARL's explicit-Euler step with the frozen
+``polemass_length`` quirk (same section).
 """
 
 from __future__ import annotations
+
+import functools
+import os
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -64,49 +69,49 @@ def _rod_inertia(length: Array) -> Array:
     return jnp.stack([i, i, jnp.full_like(i, 1e-6)])
 
 
-_I0 = MASS_POLE * (2 * _L0) ** 2 / 12.0
+# The MJCF holds the default context; apply_context overrides gravity and the pole.
+XML_PATH = os.path.join(os.path.dirname(__file__), "xml", "cartpole.xml")
 
-# Written from gym's constants (docs/method.md 9.1). The pole's explicit <inertial> means
-# its capsule contributes no mass (inertiafromgeom="auto"); contype/conaffinity 0
-# keep it out of collision as well, although contacts are disabled anyway.
-XML = f"""
-<mujoco model="cartpole">
-  <compiler angle="radian" inertiafromgeom="auto"/>
-  <option timestep="{TAU}" integrator="Euler" gravity="0 0 -9.8">
-    <flag contact="disable"/>
-  </option>
-  <worldbody>
-    <body name="cart" pos="0 0 0">
-      <joint name="slider" type="slide" axis="1 0 0" limited="false" damping="0"/>
-      <geom name="cart" type="box" size="0.25 0.15 0.125" mass="{MASS_CART}"
-            contype="0" conaffinity="0"/>
-      <body name="pole" pos="0 0 0">
-        <joint name="hinge" type="hinge" axis="0 1 0" limited="false" damping="0"/>
-        <inertial pos="0 0 {_L0}" mass="{MASS_POLE}"
-                  diaginertia="{_I0} {_I0} 1e-6"/>
-        <geom name="pole" type="capsule" size="0.02 {_L0}" pos="0 0 {_L0}"
-              contype="0" conaffinity="0"/>
-      </body>
-    </body>
-  </worldbody>
-  <actuator>
-    <motor name="push" joint="slider" gear="{FORCE_MAG}" ctrllimited="true"
-           ctrlrange="-1 1"/>
-  </actuator>
-</mujoco>
-"""
+
+class Ids(NamedTuple):
+    """Indices into model / data arrays, looked up by name (Python ints: static under jit)."""
+
+    pole_body: int
+    pole_geom: int
+    slider_qpos: int  # cart position x
+    slider_dof: int  # cart velocity x_dot
+    hinge_qpos: int  # pole angle theta
+    hinge_dof: int  # pole angular velocity theta_dot
 
 
 def make_mj_model() -> mujoco.MjModel:
-    """The default-context C MuJoCo model (g = 9.8, L = 0.5)."""
-    return mujoco.MjModel.from_xml_string(XML)
+    """The default-context C MuJoCo model (g = 9.8, L = 0.5) from envs/xml/cartpole.xml."""
+    return mujoco.MjModel.from_xml_path(XML_PATH)
+
+
+def model_ids(m: mujoco.MjModel) -> Ids:
+    """Ids of the named pole body / geom and the slider / hinge joints of model m."""
+    slider, hinge = m.joint("slider").id, m.joint("hinge").id
+    return Ids(
+        pole_body=m.body("pole").id,
+        pole_geom=m.geom("pole").id,
+        slider_qpos=int(m.jnt_qposadr[slider]),
+        slider_dof=int(m.jnt_dofadr[slider]),
+        hinge_qpos=int(m.jnt_qposadr[hinge]),
+        hinge_dof=int(m.jnt_dofadr[hinge]),
+    )
+
+
+@functools.cache
+def ids() -> Ids:
+    """The Ids of the MJCF, looked up once."""
+    return model_ids(make_mj_model())
 
 
 def apply_context(model: mjx.Model, context: Array) -> mjx.Model:
     """(mjx.Model, context[2] = (g, L)) -> model with gravity and pole geometry patched."""
     g, length = context[0], context[1]
-    pole_body = 2  # world, cart, pole
-    pole_geom = 1  # cart box, pole capsule
+    pole_body, pole_geom = ids().pole_body, ids().pole_geom
     gravity = jnp.stack([jnp.zeros_like(g), jnp.zeros_like(g), -g])
     return model.tree_replace(
         {
@@ -188,31 +193,40 @@ def _make_carl() -> tuple:
 def _make_mjx() -> tuple:
     model = mjx.put_model(make_mj_model(), impl="jax", device=local_device())
     data0 = mjx.make_data(model, impl="jax", device=local_device())
+    x_q, x_v, th_q, th_v = (
+        ids().slider_qpos,
+        ids().slider_dof,
+        ids().hinge_qpos,
+        ids().hinge_dof,
+    )
 
     def reset(key: Array, context: Array) -> mjx.Data:
         """(key, context[2]) -> mjx.Data with qpos, qvel ~ U(-0.1, 0.1)."""
-        s = _initial(key)  # same order as the carl variant: same key, same start
-        data = data0.replace(qpos=s[jnp.array([0, 2])], qvel=s[jnp.array([1, 3])])
+        x, x_dot, theta, theta_dot = _initial(key)  # the carl variant's order and draw
+        data = data0.replace(
+            qpos=data0.qpos.at[x_q].set(x).at[th_q].set(theta),
+            qvel=data0.qvel.at[x_v].set(x_dot).at[th_v].set(theta_dot),
+        )
         return mjx.forward(apply_context(model, context), data)
 
     def step(data: mjx.Data, action: Array, context: Array):
         """(mjx.Data, one-hot action[2], context[2]) -> (mjx.Data, reward[], terminated[])."""
         data = data.replace(ctrl=_ctrl(action)[None])
         data = mjx.step(apply_context(model, context), data)
-        terminated = _terminated(data.qpos[0], data.qpos[1])
+        terminated = _terminated(data.qpos[x_q], data.qpos[th_q])
         return data, jnp.ones((), jnp.float32), terminated
 
     def observe(data: mjx.Data) -> Array:
         """mjx.Data -> obs [4] f32 = (x, x_dot, theta, theta_dot)."""
         return jnp.stack(
-            [data.qpos[0], data.qvel[0], data.qpos[1], data.qvel[1]]
+            [data.qpos[x_q], data.qvel[x_v], data.qpos[th_q], data.qvel[th_v]]
         ).astype(jnp.float32)
 
     def render(data: mjx.Data, context: Array) -> Array:
         """(mjx.Data, context[2]) -> image [64, 64, 3] uint8."""
         from envs import render as _render
 
-        return _render.cartpole_frame(data.qpos[0], data.qpos[1], context[1])
+        return _render.cartpole_frame(data.qpos[x_q], data.qpos[th_q], context[1])
 
     return reset, step, observe, render
 

@@ -1,13 +1,17 @@
 """Contextual planar Walker (dm_control walker-walk) on MJX; contexts: gravity, strength.
 
-The MJCF is written from dm_control's walker.xml. Semantics follow dm_control / CARL
-(docs/method.md 9.2). Deviations: Playground's MJX speed options
-(Newton 2 iterations / 5 line-search steps instead of 100 / 50, eulerdamp off) and
-float32. Observations and rewards are taken after re-syncing kinematics as
+The MJCF, envs/xml/walker.xml, is written from dm_control's walker.xml. Semantics
+follow dm_control / CARL (docs/method.md 9.2). Deviations: Playground's MJX speed
+options (Newton 2 iterations / 5 line-search steps instead of 100 / 50, eulerdamp off)
+and float32. Observations and rewards are taken after re-syncing kinematics as
 dm_control's legacy step does (see ``_sync``).
 """
 
 from __future__ import annotations
+
+import functools
+import os
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -53,7 +57,8 @@ N_SUBSTEPS = 10  # control dt 0.025 s = 10 x 0.0025 s physics steps
 EPISODE_LENGTH = 1000
 STAND_HEIGHT = 1.2
 MOVE_SPEED = 1.0
-# Body ids 1..7 in declaration order (the observation's orientation order).
+# The 7 bodies in declaration order (the observation's orientation order); each
+# body's capsule geom has the body's name.
 BODIES = (
     "torso",
     "right_thigh",
@@ -62,6 +67,15 @@ BODIES = (
     "left_thigh",
     "left_leg",
     "left_foot",
+)
+# The six actuated, limited hinges, in actuator order.
+LEG_JOINTS = (
+    "right_hip",
+    "right_knee",
+    "right_ankle",
+    "left_hip",
+    "left_knee",
+    "left_ankle",
 )
 DEFAULT_GEAR = (100.0, 50.0, 20.0, 100.0, 50.0, 20.0)
 # dm_control: 100 / 50 (tol 1e-8) with eulerdamp on. One-off C MuJoCo check of these
@@ -75,81 +89,48 @@ DEFAULT_GEAR = (100.0, 50.0, 20.0, 100.0, 50.0, 20.0)
 # measured in docs/benchmarks.md.
 SOLVERS = {"fast": (2, 5, False), "dm_control": (10, 20, True)}
 
-# Angles in degrees (MJCF default). Walker geoms have conaffinity 0 and the floor 1,
-# so only the 7 walker-floor pairs can collide (no self-collisions).
-_XML = """
-<mujoco model="walker">
-  <compiler angle="degree" inertiafromgeom="true"/>
-  <option timestep="0.0025" integrator="Euler" cone="pyramidal" solver="Newton"
-          iterations="{iterations}" ls_iterations="{ls_iterations}">
-    <flag eulerdamp="{eulerdamp}"/>
-  </option>
-  <default>
-    <joint damping="0.1" armature="0.01" stiffness="0" limited="true"
-           solimplimit="0 0.99 0.01"/>
-    <geom contype="1" conaffinity="0" friction="0.7 0.1 0.1"/>
-    <motor ctrlrange="-1 1" ctrllimited="true"/>
-    <default class="walker">
-      <geom type="capsule" rgba="0.7 0.5 0.3 1"/>
-      <joint type="hinge" axis="0 -1 0"/>
-    </default>
-  </default>
-  <worldbody>
-    <light name="light" pos="0 0 2" mode="trackcom"/>
-    <geom name="floor" type="plane" size="250 0.8 0.2" pos="248 0 0"
-          conaffinity="1" rgba="0.2 0.3 0.4 1"/>
-    <body name="torso" pos="0 0 1.3" childclass="walker">
-      <camera name="side" pos="0 -2 0.7" euler="60 0 0" mode="trackcom"/>
-      <camera name="back" pos="-2 0 0.5" xyaxes="0 -1 0 0 0 1" mode="trackcom"/>
-      <joint name="rootz" type="slide" axis="0 0 1" limited="false"
-             damping="0" armature="0"/>
-      <joint name="rootx" type="slide" axis="1 0 0" limited="false"
-             damping="0" armature="0"/>
-      <joint name="rooty" type="hinge" axis="0 1 0" limited="false"
-             damping="0" armature="0"/>
-      <geom name="torso" size="0.07 0.3"/>
-      <body name="right_thigh" pos="0 -0.05 -0.3">
-        <joint name="right_hip" range="-20 100"/>
-        <geom name="right_thigh" pos="0 0 -0.225" size="0.05 0.225"/>
-        <body name="right_leg" pos="0 0 -0.7">
-          <joint name="right_knee" pos="0 0 0.25" range="-150 0"/>
-          <geom name="right_leg" size="0.04 0.25"/>
-          <body name="right_foot" pos="0.06 0 -0.25">
-            <joint name="right_ankle" pos="-0.06 0 0" range="-45 45"/>
-            <geom name="right_foot" zaxis="1 0 0" size="0.05 0.1"/>
-          </body>
-        </body>
-      </body>
-      <body name="left_thigh" pos="0 0.05 -0.3">
-        <joint name="left_hip" range="-20 100"/>
-        <geom name="left_thigh" pos="0 0 -0.225" size="0.05 0.225"/>
-        <body name="left_leg" pos="0 0 -0.7">
-          <joint name="left_knee" pos="0 0 0.25" range="-150 0"/>
-          <geom name="left_leg" size="0.04 0.25"/>
-          <body name="left_foot" pos="0.06 0 -0.25">
-            <joint name="left_ankle" pos="-0.06 0 0" range="-45 45"/>
-            <geom name="left_foot" zaxis="1 0 0" size="0.05 0.1"/>
-          </body>
-        </body>
-      </body>
-    </body>
-  </worldbody>
-  <actuator>
-    <motor name="right_hip" joint="right_hip" gear="100"/>
-    <motor name="right_knee" joint="right_knee" gear="50"/>
-    <motor name="right_ankle" joint="right_ankle" gear="20"/>
-    <motor name="left_hip" joint="left_hip" gear="100"/>
-    <motor name="left_knee" joint="left_knee" gear="50"/>
-    <motor name="left_ankle" joint="left_ankle" gear="20"/>
-  </actuator>
-  <sensor>
-    <subtreelinvel name="torso_subtreelinvel" body="torso"/>
-  </sensor>
-</mujoco>
-"""
+# The MJCF holds the default context and env.solver=fast; make_mj_model sets the
+# solver, apply_context the context.
+XML_PATH = os.path.join(os.path.dirname(__file__), "xml", "walker.xml")
 
-_LIMITED_JOINTS = slice(3, 9)  # the six leg hinges; rootz/rootx/rooty are unlimited
-_CAPSULES = slice(1, 8)  # geom ids of the 7 walker capsules (0 is the floor)
+
+class Ids(NamedTuple):
+    """Indices into model / data arrays, looked up by name (static under jit).
+
+    Slices where the named elements are declared consecutively, so the jitted code
+    slices exactly as it would with literal ranges.
+    """
+
+    torso: int  # body id of the torso (root of the tree)
+    bodies: slice  # body ids of BODIES (the observation's orientation order)
+    capsules: slice  # geom ids of the 7 capsules of BODIES (the floor is not one)
+    limited: slice  # joint ids of the six leg hinges (rootz/rootx/rooty are unlimited)
+    rooty_qpos: int  # qpos address of the torso's pitch hinge
+    legs_qpos: slice  # qpos addresses of the six leg hinges
+    com_vx: int  # sensordata address of torso_subtreelinvel's x component
+
+
+def _span(ids: list[int], what: str) -> slice:
+    """Consecutive ids [K] -> slice(first, last + 1); raises if the MJCF breaks the run."""
+    if ids != list(range(ids[0], ids[0] + len(ids))):
+        raise ValueError(
+            f"walker.xml: {what} must be declared consecutively, got {ids}"
+        )
+    return slice(ids[0], ids[-1] + 1)
+
+
+def model_ids(m: mujoco.MjModel) -> Ids:
+    """Ids of the walker's named bodies, geoms, joints and sensor in model m."""
+    legs = [m.joint(n).id for n in LEG_JOINTS]
+    return Ids(
+        torso=m.body("torso").id,
+        bodies=_span([m.body(n).id for n in BODIES], "the bodies"),
+        capsules=_span([m.geom(n).id for n in BODIES], "the capsules"),
+        limited=_span(legs, "the leg joints"),
+        rooty_qpos=int(m.jnt_qposadr[m.joint("rooty").id]),
+        legs_qpos=_span([int(m.jnt_qposadr[j]) for j in legs], "the leg qpos"),
+        com_vx=int(m.sensor_adr[m.sensor("torso_subtreelinvel").id]),
+    )
 
 
 def make_mj_model(context=None, solver: str = "fast") -> mujoco.MjModel:
@@ -157,15 +138,24 @@ def make_mj_model(context=None, solver: str = "fast") -> mujoco.MjModel:
     if solver not in SOLVERS:
         raise ValueError(f"env.solver={solver!r} is not one of {list(SOLVERS)}")
     it, ls, damp = SOLVERS[solver]
-    xml = _XML.format(
-        iterations=it, ls_iterations=ls, eulerdamp="enable" if damp else "disable"
-    )
-    m = mujoco.MjModel.from_xml_string(xml)
+    m = mujoco.MjModel.from_xml_path(XML_PATH)
+    m.opt.iterations, m.opt.ls_iterations = it, ls
+    eulerdamp = int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
+    if damp:
+        m.opt.disableflags &= ~eulerdamp
+    else:
+        m.opt.disableflags |= eulerdamp
     if context is not None:
         g, s = CONTEXTS.validate(context).astype(np.float64)
         m.opt.gravity[:] = (0.0, 0.0, -g)
         m.actuator_gear[:, 0] = np.asarray(DEFAULT_GEAR) * s
     return m
+
+
+@functools.cache
+def ids() -> Ids:
+    """The Ids of the MJCF, looked up once (they do not depend on solver or context)."""
+    return model_ids(make_mj_model())
 
 
 def make_mjx_model() -> mjx.Model:
@@ -222,15 +212,19 @@ def walk_reward(height: Array, torso_zz: Array, com_vx: Array) -> Array:
 
 def observe(data: mjx.Data) -> Array:
     """24-dim dm_control observation [24]: (R_xx, R_xz) of 7 bodies, torso z, qvel."""
-    xmat = data.xmat[1:8]
+    i = ids()
+    xmat = data.xmat[i.bodies]
     orientations = jnp.stack([xmat[:, 0, 0], xmat[:, 0, 2]], axis=-1).reshape(14)
-    height = data.xpos[1, 2:3]
+    height = data.xpos[i.torso, 2:3]
     return jnp.concatenate([orientations, height, data.qvel]).astype(jnp.float32)
 
 
 def reward(data: mjx.Data) -> Array:
     """Walk reward [] of a synced state (see _sync); COM velocity from the sensor."""
-    return walk_reward(data.xpos[1, 2], data.xmat[1, 2, 2], data.sensordata[0])
+    i = ids()
+    return walk_reward(
+        data.xpos[i.torso, 2], data.xmat[i.torso, 2, 2], data.sensordata[i.com_vx]
+    )
 
 
 def _sync(model: mjx.Model, data: mjx.Data) -> mjx.Data:
@@ -246,8 +240,8 @@ def _sync(model: mjx.Model, data: mjx.Data) -> mjx.Data:
 
 def capsule_segments(data: mjx.Data, half_lengths: Array) -> tuple[Array, Array]:
     """World x-z end points (seg_a [7, 2], seg_b [7, 2]) of the 7 walker capsules."""
-    pos = data.geom_xpos[_CAPSULES]
-    axis = data.geom_xmat[_CAPSULES, :, 2]  # capsule axis = geom-frame z
+    pos = data.geom_xpos[ids().capsules]
+    axis = data.geom_xmat[ids().capsules, :, 2]  # capsule axis = geom-frame z
     a = pos - half_lengths[:, None] * axis
     b = pos + half_lengths[:, None] * axis
     return a[:, (0, 2)], b[:, (0, 2)]
@@ -258,10 +252,11 @@ def make_physics(solver: str = "fast") -> Physics:
     mj_model = make_mj_model(solver=solver)
     model = mjx.put_model(mj_model, impl="jax", device=local_device())
     data0 = mjx.make_data(model, impl="jax", device=local_device())
-    lo = jnp.asarray(mj_model.jnt_range[_LIMITED_JOINTS, 0], jnp.float32)
-    hi = jnp.asarray(mj_model.jnt_range[_LIMITED_JOINTS, 1], jnp.float32)
-    radius = jnp.asarray(mj_model.geom_size[_CAPSULES, 0], jnp.float32)
-    half_lengths = jnp.asarray(mj_model.geom_size[_CAPSULES, 1], jnp.float32)
+    i = ids()
+    lo = jnp.asarray(mj_model.jnt_range[i.limited, 0], jnp.float32)
+    hi = jnp.asarray(mj_model.jnt_range[i.limited, 1], jnp.float32)
+    radius = jnp.asarray(mj_model.geom_size[i.capsules, 0], jnp.float32)
+    half_lengths = jnp.asarray(mj_model.geom_size[i.capsules, 1], jnp.float32)
 
     def reset(key: Array, context: Array) -> mjx.Data:
         """(key, context[2]) -> dm_control random pose at rest, forwarded."""
@@ -269,7 +264,8 @@ def make_physics(solver: str = "fast") -> Physics:
         rooty = jax.random.uniform(k_rot, (1,), minval=-jnp.pi, maxval=jnp.pi)
         hinges = jax.random.uniform(k_jnt, (6,), minval=lo, maxval=hi)
         # rootz and rootx are unlimited slides: dm_control leaves them at 0.
-        qpos = jnp.concatenate([jnp.zeros(2), rooty, hinges])
+        qpos = jnp.zeros(model.nq).at[i.rooty_qpos].set(rooty[0])
+        qpos = qpos.at[i.legs_qpos].set(hinges)
         data = data0.replace(qpos=qpos, qvel=jnp.zeros(model.nv))
         return mjx.forward(apply_context(model, context), data)
 
@@ -286,7 +282,7 @@ def make_physics(solver: str = "fast") -> Physics:
         from envs import render as _render  # written separately; import when used
 
         seg_a, seg_b = capsule_segments(data, half_lengths)
-        return _render.walker_frame(seg_a, seg_b, radius, data.subtree_com[1, 0])
+        return _render.walker_frame(seg_a, seg_b, radius, data.subtree_com[i.torso, 0])
 
     return Physics(
         name="walker",

@@ -5,6 +5,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 from mujoco import mjx
@@ -45,7 +46,20 @@ def _start(dynamics, states):
     d0 = mjx.make_data(cp.make_mj_model(), impl="jax")
     d = jax.tree.map(lambda x: jnp.broadcast_to(x, (s.shape[0],) + x.shape), d0)
     # mjx.step recomputes forward from qpos/qvel, so nothing else needs setting.
-    return d.replace(qpos=s[:, [0, 2]], qvel=s[:, [1, 3]])
+    return d.replace(**_qpos_qvel(d, s))
+
+
+def _qpos_qvel(d, s):
+    """Rows s [..., 4] = (x, x_dot, theta, theta_dot) -> {qpos, qvel} of data d [...]."""
+    i = cp.ids()
+    x, x_dot, theta, theta_dot = (s[..., k] for k in range(4))
+    return dict(
+        qpos=d.qpos.at[..., i.slider_qpos].set(x).at[..., i.hinge_qpos].set(theta),
+        qvel=d.qvel.at[..., i.slider_dof]
+        .set(x_dot)
+        .at[..., i.hinge_dof]
+        .set(theta_dot),
+    )
 
 
 def _gym_step(state, action, gravity, length):
@@ -112,19 +126,60 @@ def test_valid_contexts_pass():
 
 def test_apply_context_patches_exactly_the_context_leaves():
     model = mjx.put_model(cp.make_mj_model(), impl="jax")
+    pole, pole_geom = cp.ids().pole_body, cp.ids().pole_geom
     g, length = 3.185, 0.85
     patched = cp.apply_context(model, jnp.array([g, length], jnp.float32))
     np.testing.assert_array_equal(patched.opt.gravity, np.float32([0.0, 0.0, -g]))
-    np.testing.assert_allclose(patched.body_ipos[2], [0.0, 0.0, length], rtol=1e-7)
+    np.testing.assert_allclose(patched.body_ipos[pole], [0.0, 0.0, length], rtol=1e-7)
     i = 0.1 * (2 * length) ** 2 / 12
-    np.testing.assert_allclose(patched.body_inertia[2], [i, i, 1e-6], rtol=1e-6)
-    np.testing.assert_allclose(patched.geom_size[1, :2], [0.02, length], rtol=1e-7)
-    np.testing.assert_allclose(patched.geom_pos[1], [0.0, 0.0, length], rtol=1e-7)
+    np.testing.assert_allclose(patched.body_inertia[pole], [i, i, 1e-6], rtol=1e-6)
+    np.testing.assert_allclose(
+        patched.geom_size[pole_geom, :2], [0.02, length], rtol=1e-7
+    )
+    np.testing.assert_allclose(
+        patched.geom_pos[pole_geom], [0.0, 0.0, length], rtol=1e-7
+    )
     # The cart and everything else is untouched; the pole mass stays 0.1.
-    np.testing.assert_array_equal(patched.body_inertia[:2], model.body_inertia[:2])
+    others = np.arange(model.nbody) != pole
+    np.testing.assert_array_equal(
+        patched.body_inertia[others], model.body_inertia[others]
+    )
     np.testing.assert_array_equal(patched.body_mass, model.body_mass)
-    assert float(model.body_mass[2]) == pytest.approx(0.1)
-    np.testing.assert_array_equal(patched.geom_size[0], model.geom_size[0])
+    assert float(model.body_mass[pole]) == pytest.approx(0.1)
+    cart_geom = cp.make_mj_model().geom("cart").id
+    np.testing.assert_array_equal(
+        patched.geom_size[cart_geom], model.geom_size[cart_geom]
+    )
+
+
+def test_ids_name_the_pole_and_the_joints():
+    m = cp.make_mj_model()
+    ids = cp.ids()
+    assert ids == cp.model_ids(m) and all(type(v) is int for v in ids)
+    assert m.body(ids.pole_body).name == "pole" and m.geom(ids.pole_geom).name == "pole"
+    # The pole's rows are the only ones a pole-length context changes.
+    model = mjx.put_model(m, impl="jax")
+    a = cp.apply_context(model, jnp.float32([9.8, 0.2]))
+    b = cp.apply_context(model, jnp.float32([9.8, 0.9]))
+    rows = lambda x, y: set(np.flatnonzero(np.any(np.asarray(x) != np.asarray(y), 1)))
+    assert rows(a.body_inertia, b.body_inertia) == {ids.pole_body}
+    assert rows(a.body_ipos, b.body_ipos) == {ids.pole_body}
+    assert rows(a.geom_size, b.geom_size) == {ids.pole_geom}
+    # The qpos / qvel addresses give the observation (x, x_dot, theta, theta_dot).
+    d = mjx.make_data(model, impl="jax")
+    d = d.replace(
+        qpos=d.qpos.at[ids.slider_qpos].set(0.3).at[ids.hinge_qpos].set(-0.05),
+        qvel=d.qvel.at[ids.slider_dof].set(1.5).at[ids.hinge_dof].set(0.7),
+    )
+    np.testing.assert_allclose(_physics("mjx").observe(d), [0.3, 1.5, -0.05, 0.7])
+    assert m.joint("slider").type == mujoco.mjtJoint.mjJNT_SLIDE
+    assert m.joint("hinge").type == mujoco.mjtJoint.mjJNT_HINGE
+    # The MJCF holds the same gym constants as the analytic (carl) step.
+    assert m.opt.timestep == cp.TAU and m.actuator_gear[0, 0] == cp.FORCE_MAG
+    assert m.body_mass[m.body("cart").id] == cp.MASS_CART
+    assert m.body_mass[ids.pole_body] == cp.MASS_POLE
+    np.testing.assert_allclose(m.body_inertia[ids.pole_body], cp._rod_inertia(0.5))
+    np.testing.assert_array_equal(m.opt.gravity, [0.0, 0.0, -cp.CONTEXTS.defaults[0]])
 
 
 # --- dynamics -----------------------------------------------------------------
@@ -143,10 +198,9 @@ def test_mjx_qacc_equals_consistent_analytic_cartpole():
     @jax.jit
     @jax.vmap
     def qacc(s, c, u):
-        d = d0.replace(
-            qpos=s[jnp.array([0, 2])], qvel=s[jnp.array([1, 3])], ctrl=u[None]
-        )
-        return mjx.forward(cp.apply_context(model, c), d).qacc
+        d = d0.replace(ctrl=u[None], **_qpos_qvel(d0, s))
+        acc = mjx.forward(cp.apply_context(model, c), d).qacc
+        return jnp.stack([acc[cp.ids().slider_dof], acc[cp.ids().hinge_dof]])
 
     got = np.asarray(
         qacc(

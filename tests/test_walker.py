@@ -18,6 +18,9 @@ from envs.episode import make_env
 T = 100  # control steps of every rollout (one compiled shape)
 C = walker.CONTEXTS
 DEFAULT = np.asarray(C.defaults, np.float32)
+_M = walker.make_mj_model()
+QADR = {_M.joint(j).name: int(_M.jnt_qposadr[j]) for j in range(_M.njnt)}  # by name
+LEGS = walker.ids().legs_qpos
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +40,7 @@ def sim():
                 is_terminal=s.is_terminal,
                 t=s.t,
                 qpos=s.physics.qpos,
-                com_vx=s.physics.sensordata[0],
+                com_vx=s.physics.sensordata[walker.ids().com_vx],
             )
             return s, row
 
@@ -86,20 +89,21 @@ def _in_air_state(sim, context, height=20.0):
 
 def test_model_matches_tables():
     m = walker.make_mj_model()
-    masses = dict(zip(walker.BODIES, m.body_mass[1:], strict=True))
+    masses = {b: m.body_mass[m.body(b).id] for b in walker.BODIES}
     table = dict(torso=10.673, right_thigh=4.0579, right_leg=2.7814, right_foot=2.0944)
     for name, mass in table.items():
         assert masses[name] == pytest.approx(mass, abs=1e-3)
         assert masses[name.replace("right", "left")] == pytest.approx(mass, abs=1e-3)
     assert m.body_mass.sum() == pytest.approx(28.540, abs=1e-3)
     np.testing.assert_allclose(
-        m.body_inertia[1], (0.44316, 0.44316, 0.02544), atol=1e-5
+        m.body_inertia[m.body("torso").id], (0.44316, 0.44316, 0.02544), atol=1e-5
     )
-    np.testing.assert_allclose(m.body_ipos[2], (0, 0, -0.225))
+    np.testing.assert_allclose(m.body_ipos[m.body("right_thigh").id], (0, 0, -0.225))
     assert (m.nq, m.nv, m.nu, m.ngeom) == (9, 9, 6, 8)
     np.testing.assert_array_equal(m.actuator_gear[:, 0], [100, 50, 20, 100, 50, 20])
+    right = [m.joint(j).id for j in ("right_hip", "right_knee", "right_ankle")]
     np.testing.assert_allclose(
-        np.degrees(m.jnt_range[3:6]), [[-20, 100], [-150, 0], [-45, 45]]
+        np.degrees(m.jnt_range[right]), [[-20, 100], [-150, 0], [-45, 45]]
     )
     np.testing.assert_array_equal(m.jnt_limited, [0, 0, 0, 1, 1, 1, 1, 1, 1])
     np.testing.assert_allclose(m.dof_damping, [0, 0, 0] + [0.1] * 6)
@@ -114,8 +118,38 @@ def test_model_matches_tables():
     # Zero pose: torso centre at 1.3, feet resting on the floor.
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
-    assert d.xpos[1, 2] == pytest.approx(1.3)
-    assert d.geom_xpos[4, 2] - m.geom_size[4, 0] == pytest.approx(0.0, abs=1e-9)
+    assert d.xpos[m.body("torso").id, 2] == pytest.approx(1.3)
+    foot = m.geom("right_foot").id
+    assert d.geom_xpos[foot, 2] - m.geom_size[foot, 0] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_ids_name_the_parts_the_code_reads():
+    m = walker.make_mj_model()
+    i = walker.ids()
+    assert i == walker.model_ids(m)
+    span = lambda sl: range(sl.start, sl.stop)
+    assert m.body(i.torso).name == "torso" and m.body_parentid[i.torso] == 0
+    assert [m.body(k).name for k in span(i.bodies)] == list(walker.BODIES)
+    assert [m.geom(k).name for k in span(i.capsules)] == list(walker.BODIES)
+    assert [m.joint(k).name for k in span(i.limited)] == list(walker.LEG_JOINTS)
+    assert set(np.flatnonzero(m.jnt_limited)) == set(span(i.limited))
+    # Actuator k drives leg joint k, whose range the reset draws from.
+    np.testing.assert_array_equal(m.actuator_trnid[:, 0], list(span(i.limited)))
+    assert [int(m.jnt_qposadr[k]) for k in span(i.limited)] == list(span(i.legs_qpos))
+    assert QADR["rooty"] == i.rooty_qpos
+    # The sensor address reads the COM x-velocity, the torso z tracks rootz, and the
+    # torso's R_zz the pitch rooty.
+    d = mujoco.MjData(m)
+    d.qpos[QADR["rootz"]], d.qpos[i.rooty_qpos] = 0.2, 0.4
+    d.qvel[QADR["rootx"]] = 0.7
+    mujoco.mj_forward(m, d)
+    assert d.sensordata[i.com_vx] == pytest.approx(0.7)
+    assert d.xpos[i.torso, 2] == pytest.approx(1.5)
+    assert d.xmat[i.torso].reshape(3, 3)[2, 2] == pytest.approx(np.cos(0.4))
+    for solver, (it, ls, damp) in walker.SOLVERS.items():
+        o = walker.make_mj_model(solver=solver).opt
+        off = bool(o.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
+        assert (o.iterations, o.ls_iterations, off) == (it, ls, not damp), solver
 
 
 def test_context_space():
@@ -188,7 +222,7 @@ def test_free_fall_follows_gravity(sim, g):
     np.testing.assert_allclose(21.3 - z, 0.5 * g * t**2, atol=g * dt * t[-1] / 2 + 1e-3)
     # No contact and no torque: the legs keep their pose.
     np.testing.assert_allclose(
-        rows["qpos"][9, 3:], [0.5, -0.5, 0.1, 0.3, -0.8, -0.1], atol=1e-4
+        rows["qpos"][9, LEGS], [0.5, -0.5, 0.1, 0.3, -0.8, -0.1], atol=1e-4
     )
 
 
@@ -197,7 +231,7 @@ def test_strength_scales_joint_acceleration(sim):
     dq = []
     for s in (0.5, 1.0, 1.5):
         _, rows = sim["single"](_in_air_state(sim, [9.81, s]), action)
-        dq.append(float(rows["qpos"][0, 3]) - 0.5)
+        dq.append(float(rows["qpos"][0, QADR["right_hip"]]) - 0.5)
     assert 0 < dq[0] < dq[1] < dq[2]
     # In the air the first control step is nearly torque-proportional.
     np.testing.assert_allclose(np.array(dq) / dq[1], [0.5, 1.0, 1.5], rtol=0.1)
@@ -209,23 +243,27 @@ def test_observation_layout(sim):
     )
     data, obs = state.physics, np.asarray(state.obs)
     np.testing.assert_array_equal(obs, walker.observe(data))
-    xmat = np.asarray(data.xmat)[1:8]
+    m, torso = walker.make_mj_model(), walker.ids().torso
+    xmat = np.asarray(data.xmat)[[m.body(b).id for b in walker.BODIES]]
     np.testing.assert_allclose(obs[0:14:2], xmat[:, 0, 0])
     np.testing.assert_allclose(obs[1:14:2], xmat[:, 0, 2])
-    np.testing.assert_allclose(obs[14], data.xpos[1, 2])
+    np.testing.assert_allclose(obs[14], data.xpos[torso, 2])
     np.testing.assert_allclose(obs[15:], data.qvel)
     # Synced after the substeps (dm_control's mj_step1): kinematics match qpos.
     q = np.asarray(data.qpos)
-    assert obs[14] == pytest.approx(1.3 + q[0], abs=1e-5)
-    assert float(data.xmat[1, 2, 2]) == pytest.approx(np.cos(q[2]), abs=1e-5)
+    assert obs[14] == pytest.approx(1.3 + q[QADR["rootz"]], abs=1e-5)
+    assert float(data.xmat[torso, 2, 2]) == pytest.approx(
+        np.cos(q[QADR["rooty"]]), abs=1e-5
+    )
 
 
 def test_reset_follows_dm_control(sim):
     q = np.asarray(sim["states"].physics.qpos)
-    np.testing.assert_array_equal(q[:, :2], 0.0)
-    assert np.all(np.abs(q[:, 2]) <= np.pi) and q[:, 2].std() > 1.0
-    rng = walker.make_mj_model().jnt_range[3:]
-    assert np.all((q[:, 3:] >= rng[:, 0]) & (q[:, 3:] <= rng[:, 1]))
+    np.testing.assert_array_equal(q[:, [QADR["rootz"], QADR["rootx"]]], 0.0)
+    rooty = q[:, QADR["rooty"]]
+    assert np.all(np.abs(rooty) <= np.pi) and rooty.std() > 1.0
+    rng = walker.make_mj_model().jnt_range[walker.ids().limited]
+    assert np.all((q[:, LEGS] >= rng[:, 0]) & (q[:, LEGS] <= rng[:, 1]))
     np.testing.assert_array_equal(sim["states"].physics.qvel, 0.0)
     np.testing.assert_allclose(sim["states"].obs[:, 14], 1.3, atol=1e-6)
 
@@ -243,13 +281,15 @@ def test_parity_with_c_mujoco(sim):
         _with_physics(sim, d, context), jnp.asarray(acts, jnp.float32)
     )
     qpos, reward, com_vx = [], [], []
+    torso, vx = walker.ids().torso, walker.ids().com_vx
     for t in range(steps):
         d.ctrl[:] = acts[t]
         mujoco.mj_step(m, d, nstep=walker.N_SUBSTEPS)
         mujoco.mj_forward(m, d)  # dm_control syncs the state after stepping
         qpos.append(d.qpos.copy())
-        com_vx.append(d.sensordata[0])
-        reward.append(walker.walk_reward(d.xpos[1, 2], d.xmat[1, 8], d.sensordata[0]))
+        com_vx.append(d.sensordata[vx])
+        r = walker.walk_reward(d.xpos[torso, 2], d.xmat[torso, 8], d.sensordata[vx])
+        reward.append(r)
     dq = np.abs(np.asarray(rows["qpos"][:steps]) - np.array(qpos)).max(axis=1)
     dr = np.abs(np.asarray(rows["reward"][:steps]) - np.array(reward)).max()
     dv = np.abs(np.asarray(rows["com_vx"][:steps]) - np.array(com_vx)).max()
@@ -322,11 +362,13 @@ def test_capsule_segments_zero_pose():
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
     data = mjx.put_data(m, d, impl="jax")
-    a, b = walker.capsule_segments(data, jnp.asarray(m.geom_size[1:8, 1]))
-    np.testing.assert_allclose(a[0], [0.0, 1.0], atol=1e-6)  # torso: z 1.0 .. 1.6
-    np.testing.assert_allclose(b[0], [0.0, 1.6], atol=1e-6)
-    np.testing.assert_allclose(a[3], [-0.04, 0.05], atol=1e-6)  # foot along x
-    np.testing.assert_allclose(b[3], [0.16, 0.05], atol=1e-6)
+    half = [m.geom_size[m.geom(b).id, 1] for b in walker.BODIES]
+    a, b = walker.capsule_segments(data, jnp.asarray(half))
+    torso, foot = walker.BODIES.index("torso"), walker.BODIES.index("right_foot")
+    np.testing.assert_allclose(a[torso], [0.0, 1.0], atol=1e-6)  # z 1.0 .. 1.6
+    np.testing.assert_allclose(b[torso], [0.0, 1.6], atol=1e-6)
+    np.testing.assert_allclose(a[foot], [-0.04, 0.05], atol=1e-6)  # along x
+    np.testing.assert_allclose(b[foot], [0.16, 0.05], atol=1e-6)
 
 
 def test_render(sim):
