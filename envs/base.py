@@ -142,6 +142,12 @@ class ContextSpace:
         raise ValueError(f"unknown setting {setting!r} for sample_train")
 
 
+def no_reward_terms(physics: Any) -> dict[str, Array]:
+    """An env whose reward is not a composition of named terms: {}."""
+    del physics
+    return {}
+
+
 class Physics(NamedTuple):
     """Record of pure single-env functions for one contextual physical system.
 
@@ -160,6 +166,8 @@ class Physics(NamedTuple):
     # (physics, action[A], context[C]) -> (physics', reward[], terminated[] bool)
     observe: Callable[[Any], Array]  # physics -> obs [O] f32
     render: Callable[[Any, Array], Array]  # (physics, context[C]) -> [64, 64, 3] uint8
+    # physics -> {name: [] f32} the terms step's reward on arriving there is made of
+    reward_terms: Callable[[Any], dict[str, Array]] = no_reward_terms
 
 
 @struct.dataclass
@@ -179,6 +187,10 @@ class EnvState:
     ctx_order: Array  # [P] i32 shuffled order of the pool
     ctx_ptr: Array  # [] i32 position in ctx_order
     ep_return: Array  # [] f32 return of the episode so far (incl. this row)
+    reward_terms: dict[str, Array]  # {name: [] f32} terms of `reward` (0 on is_first)
+    ep_reward_terms: dict[
+        str, Array
+    ]  # {name: [] f32} their episode sums (as ep_return)
     key: Array  # PRNG key of this env
 
 

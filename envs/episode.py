@@ -24,6 +24,7 @@ def make_env(
         return physics.render(phys, context) if pixels else empty_image
 
     def _first_row(phys, context, pool, order, ptr, key) -> EnvState:
+        zero_terms = jax.tree.map(jnp.zeros_like, physics.reward_terms(phys))
         return EnvState(
             physics=phys,
             obs=physics.observe(phys),
@@ -38,6 +39,8 @@ def make_env(
             ctx_order=order,
             ctx_ptr=ptr,
             ep_return=jnp.zeros((), jnp.float32),
+            reward_terms=zero_terms,
+            ep_reward_terms=zero_terms,
             key=key,
         )
 
@@ -67,6 +70,7 @@ def make_env(
 
     def _advance(state: EnvState, action: Array) -> EnvState:
         phys, reward, terminated = physics.step(state.physics, action, state.context)
+        terms = physics.reward_terms(phys)
         t = state.t + 1
         truncated = t >= physics.episode_length
         is_last = terminated | truncated
@@ -81,6 +85,8 @@ def make_env(
             is_terminal=is_terminal,
             t=t,
             ep_return=state.ep_return + reward,
+            reward_terms=terms,
+            ep_reward_terms=jax.tree.map(jnp.add, state.ep_reward_terms, terms),
         )
 
     def step(state: EnvState, action: Array) -> EnvState:

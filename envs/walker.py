@@ -199,15 +199,27 @@ def tolerance(
     return jnp.where(in_bounds, 1.0, value)
 
 
-def walk_reward(height: Array, torso_zz: Array, com_vx: Array) -> Array:
-    """dm_control walker-walk reward [...] from torso z, torso R_zz and COM x-velocity."""
+def walk_terms(height: Array, torso_zz: Array, com_vx: Array) -> dict[str, Array]:
+    """dm_control walker-walk reward terms [...], each in [0, 1] (see compose_reward).
+
+    standing: tolerance of torso z >= 1.2; upright: (1 + R_zz) / 2; stand: (3 standing
+    + upright) / 4; move: tolerance of COM x-velocity >= 1 (= clip(com_vx, 0, 1)).
+    """
     standing = tolerance(height, STAND_HEIGHT, np.inf, STAND_HEIGHT / 2)
     upright = (1.0 + torso_zz) / 2.0
     stand = (3.0 * standing + upright) / 4.0
-    move = tolerance(
-        com_vx, MOVE_SPEED, np.inf, MOVE_SPEED / 2, 0.5, sigmoid="linear"
-    )  # = clip(com_vx, 0, 1) for move speed 1
-    return stand * (5.0 * move + 1.0) / 6.0
+    move = tolerance(com_vx, MOVE_SPEED, np.inf, MOVE_SPEED / 2, 0.5, sigmoid="linear")
+    return {"standing": standing, "upright": upright, "stand": stand, "move": move}
+
+
+def compose_reward(terms: dict[str, Array]) -> Array:
+    """walk_terms -> walker-walk reward [...] = stand * (5 move + 1) / 6."""
+    return terms["stand"] * (5.0 * terms["move"] + 1.0) / 6.0
+
+
+def walk_reward(height: Array, torso_zz: Array, com_vx: Array) -> Array:
+    """dm_control walker-walk reward [...] from torso z, torso R_zz and COM x-velocity."""
+    return compose_reward(walk_terms(height, torso_zz, com_vx))
 
 
 def observe(data: mjx.Data) -> Array:
@@ -219,12 +231,20 @@ def observe(data: mjx.Data) -> Array:
     return jnp.concatenate([orientations, height, data.qvel]).astype(jnp.float32)
 
 
+def _reward_inputs(data: mjx.Data) -> tuple[Array, Array, Array]:
+    # Torso z, torso R_zz and the COM x-velocity sensor of a synced state (see _sync).
+    i = ids()
+    return data.xpos[i.torso, 2], data.xmat[i.torso, 2, 2], data.sensordata[i.com_vx]
+
+
 def reward(data: mjx.Data) -> Array:
     """Walk reward [] of a synced state (see _sync); COM velocity from the sensor."""
-    i = ids()
-    return walk_reward(
-        data.xpos[i.torso, 2], data.xmat[i.torso, 2, 2], data.sensordata[i.com_vx]
-    )
+    return walk_reward(*_reward_inputs(data))
+
+
+def reward_terms(data: mjx.Data) -> dict[str, Array]:
+    """walk_terms {standing, upright, stand, move} [] of a synced state (see reward)."""
+    return walk_terms(*_reward_inputs(data))
 
 
 def _sync(model: mjx.Model, data: mjx.Data) -> mjx.Data:
@@ -295,4 +315,5 @@ def make_physics(solver: str = "fast") -> Physics:
         step=step,
         observe=observe,
         render=render,
+        reward_terms=reward_terms,
     )

@@ -41,6 +41,8 @@ def sim():
                 t=s.t,
                 qpos=s.physics.qpos,
                 com_vx=s.physics.sensordata[walker.ids().com_vx],
+                terms=s.reward_terms,
+                ep_terms=s.ep_reward_terms,
             )
             return s, row
 
@@ -202,6 +204,12 @@ def test_reward_against_hand_values():
     # Half a margin below: gaussian exp(-0.5 (0.5 k)^2) with k^2 = -2 ln 0.1.
     standing = np.exp(-0.5 * 0.25 * (-2 * np.log(0.1)))
     assert r(0.9, -1.0, 0.25) == pytest.approx(3 * standing / 4 * (5 * 0.25 + 1) / 6)
+    t = walker.walk_terms(0.9, -0.5, 0.25)
+    assert {k: float(v) for k, v in t.items()} == pytest.approx(
+        dict(
+            standing=standing, upright=0.25, stand=(3 * standing + 0.25) / 4, move=0.25
+        )
+    )
     assert float(walker.tolerance(0.0, 1.0, np.inf, 0.5, 0.5, "linear")) == 0.0
     assert float(walker.tolerance(0.75, 1.0, np.inf, 0.5, 0.5, "linear")) == 0.75
 
@@ -237,8 +245,8 @@ def test_strength_scales_joint_acceleration(sim):
     np.testing.assert_allclose(np.array(dq) / dq[1], [0.5, 1.0, 1.5], rtol=0.1)
 
 
-def test_observation_layout(sim):
-    state, _ = sim["single"](
+def test_observation_and_reward_terms(sim):
+    state, rows = sim["single"](
         _take(sim["states"], 3), jnp.full((T, 6), 0.3, jnp.float32)
     )
     data, obs = state.physics, np.asarray(state.obs)
@@ -255,6 +263,23 @@ def test_observation_layout(sim):
     assert float(data.xmat[torso, 2, 2]) == pytest.approx(
         np.cos(q[QADR["rooty"]]), abs=1e-5
     )
+    # The reward terms: in [0, 1], the reward made of them exactly, summed per episode.
+    terms = {k: np.asarray(v) for k, v in rows["terms"].items()}
+    assert set(terms) == {"standing", "upright", "stand", "move"}
+    assert all(np.all((0 <= v) & (v <= 1)) for v in terms.values())
+    assert np.ptp(terms["upright"]) > 0.01 and np.ptp(terms["standing"]) > 0.01
+    # XLA computes x / 6 as x * (1 / 6) with a fused multiply-add: numpy agrees to
+    # rounding, the XLA-compiled composition bit for bit.
+    np.testing.assert_array_equal(jax.jit(walker.compose_reward)(terms), rows["reward"])
+    recomposed = terms["stand"] * (5 * terms["move"] + 1) / 6
+    np.testing.assert_allclose(recomposed, rows["reward"], rtol=1e-6)
+    stand = (3 * terms["standing"] + terms["upright"]) / 4
+    np.testing.assert_allclose(stand, terms["stand"], rtol=1e-6)
+    np.testing.assert_array_equal(
+        terms["upright"][-1], walker.reward_terms(data)["upright"]
+    )
+    for k, v in rows["ep_terms"].items():
+        np.testing.assert_allclose(v, np.cumsum(terms[k]), rtol=1e-5)
 
 
 def test_reset_follows_dm_control(sim):
@@ -348,6 +373,8 @@ def test_time_limit_marks_terminal_then_resets(sim):
     assert int(rows["t"][0]) == 1000
     assert bool(rows["is_first"][1]) and float(rows["reward"][1]) == 0.0
     assert int(rows["t"][1]) == 0 and not bool(rows["is_last"][1:].any())
+    assert all(float(v[1]) == 0.0 for v in rows["terms"].values())  # as the reward
+    assert all(float(v[1]) == 0.0 for v in rows["ep_terms"].values())
     # time_limit_terminal=False: truncation is last but not terminal.
     env = make_env(sim["physics"], time_limit_terminal=False)
     s = jax.jit(env.step)(state, jnp.zeros(6))
