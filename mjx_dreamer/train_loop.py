@@ -43,12 +43,21 @@ class Program(NamedTuple):
         return 1 if self.mesh is None else self.mesh.size
 
 
+TERM_SUM = "reward_term_sum/"  # + term name: the term's sum over the ended episodes
+
+
 def _episode_stats(state: EnvState) -> dict[str, Array]:
+    """Sums [] over the envs [N] whose episode ended at this row."""
     done = state.is_last
+    terms = {
+        TERM_SUM + k: jnp.where(done, v, 0.0).sum()
+        for k, v in state.ep_reward_terms.items()
+    }
     return {
         "episodes": done.sum(),
         "return_sum": jnp.where(done, state.ep_return, 0.0).sum(),
         "length_sum": jnp.where(done, state.t, 0).sum(),
+        **terms,
     }
 
 

@@ -13,7 +13,7 @@ from mjx_dreamer import cli, io, runs, sharding
 from mjx_dreamer import config as C
 from mjx_dreamer.config import iters_per_chunk, num_chunks
 from mjx_dreamer.runs import training_pools
-from mjx_dreamer.train_loop import make_program
+from mjx_dreamer.train_loop import TERM_SUM, make_program
 
 EP_KEYS = ("episodes", "return_sum", "length_sum")
 
@@ -30,14 +30,18 @@ default_run_dir = cli.default_run_dir
 def _reduce(metrics: dict) -> tuple[dict, dict]:
     """Chunk metrics (leaves [G, blocks]) -> (means over agents, per-agent lists)."""
     m = sharding.to_host(metrics)
-    per_agent = {
-        k: np.asarray(v).mean(axis=1) for k, v in m.items() if k not in EP_KEYS
-    }
+    sums = {k for k in m if k in EP_KEYS or k.startswith(TERM_SUM)}
+    per_agent = {k: np.asarray(v).mean(axis=1) for k, v in m.items() if k not in sums}
     if "episodes" in m:  # episode sums over the chunk's blocks, per agent
         eps, ret, length = (np.asarray(m[k]).sum(axis=1) for k in EP_KEYS)
         with np.errstate(invalid="ignore", divide="ignore"):
             per_agent["env/return"] = np.where(eps > 0, ret / eps, np.nan)
             per_agent["env/length"] = np.where(eps > 0, length / eps, np.nan)
+            # Each reward term's mean per step over the steps of those episodes.
+            for k in sorted(sums - set(EP_KEYS)):
+                term = np.asarray(m[k]).sum(axis=1)
+                name = "env/reward_" + k.removeprefix(TERM_SUM)
+                per_agent[name] = np.where(length > 0, term / length, np.nan)
         per_agent["env/episodes"] = eps.astype(np.float64)
     means = {
         k: float(np.nanmean(v)) if np.isfinite(v).any() else None

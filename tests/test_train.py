@@ -5,14 +5,17 @@ import os
 import socket
 import subprocess
 import sys
+from types import SimpleNamespace
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import ROOT, run_cli
 
 from mjx_dreamer import config as C
 from mjx_dreamer import io, runs, trainer
+from mjx_dreamer.train_loop import TERM_SUM, _episode_stats
 
 # debug preset: prefill 15 + 64/4 = 31 iterations (124 steps); chunks of 10 iterations.
 BASE = [
@@ -54,6 +57,8 @@ def test_run_dir_contents_and_metrics(full_run):
         for k in ("wm/loss", "actor/loss", "critic/loss", "fps"):
             assert np.isfinite(r[k]), k
         assert len(r["per_agent"]["wm/loss"]) == 2
+    # CartPole's reward (1 per step) has no terms: no env/reward_* metrics.
+    assert not [k for r in rows for k in r if k.startswith(("env/reward_", TERM_SUM))]
     cfg = C.from_dict(json.load(open(os.path.join(full_run, "config.json"))))
     assert cfg.seeds == (0, 42) and cfg.mode == "crssm"
     # The checkpoint holds the 31 + 3 x 10 written replay rows, not the 2500-row ring.
@@ -61,6 +66,30 @@ def test_run_dir_contents_and_metrics(full_run):
     assert meta["rows"] == 61
     ring = cfg.capacity // cfg.env.num_envs
     assert ring == 2500 and not any(x.shape[1:2] == (ring,) for x in leaves.values())
+
+
+def test_reward_terms_become_per_step_means_of_the_ended_episodes():
+    # Three envs at one row: two episodes end, of lengths 10 and 2.
+    state = SimpleNamespace(
+        is_last=jnp.array([True, False, True]),
+        ep_return=jnp.array([3.0, 9.0, 1.0]),
+        t=jnp.array([10, 4, 2]),
+        ep_reward_terms={"upright": jnp.array([5.0, 2.0, 1.5])},
+    )
+    ep = {k: float(v) for k, v in _episode_stats(state).items()}
+    assert ep == {
+        "episodes": 2,
+        "return_sum": 4.0,
+        "length_sum": 12,
+        TERM_SUM + "upright": 6.5,
+    }
+    # A chunk of 2 blocks for 2 agents; agent 1 ended no episode.
+    chunk = {k: np.array([[v, v], [0.0, 0.0]]) for k, v in ep.items()}
+    means, lists = trainer._reduce(chunk)
+    assert lists["env/reward_upright"] == [13.0 / 24.0, None]
+    assert means["env/reward_upright"] == 13.0 / 24.0
+    assert lists["env/return"] == [2.0, None]
+    assert not [k for k in lists if k.startswith(TERM_SUM)]
 
 
 def test_resume_is_bit_exact(full_run, tmp_path):
