@@ -166,7 +166,7 @@ class Physics(NamedTuple):
     # (physics, action[A], context[C]) -> (physics', reward[], terminated[] bool)
     observe: Callable[[Any], Array]  # physics -> obs [O] f32
     render: Callable[[Any, Array], Array]  # (physics, context[C]) -> [64, 64, 3] uint8
-    # physics -> {name: [] f32} the terms step's reward on arriving there is made of
+    # physics -> {name: [] f32}: the terms of the reward `step` returns on reaching it
     reward_terms: Callable[[Any], dict[str, Array]] = no_reward_terms
 
 
