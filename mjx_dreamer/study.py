@@ -94,10 +94,12 @@ def program_args(opts: dict, p: Program, overrides: list[str]) -> list[str]:
     """train.py arguments of one program of the block."""
     b = BLOCKS[opts["block"]]
     seeds = C.SEED_LABELS[: p.seeds or opts["seeds"]]
+    # model=study unless the overrides name another preset (the CPU protocol: model=cpu).
+    preset = [] if any(a.startswith("model=") for a in overrides) else ["model=study"]
     args = [
         f"env={b.env}",
         f"obs={b.obs}",
-        "model=study",
+        *preset,
         f"mode={p.mode}",
         f"setting={p.setting}",
         "seeds=" + ",".join(map(str, seeds)),
