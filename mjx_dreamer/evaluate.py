@@ -31,6 +31,7 @@ class EvalCarry(NamedTuple):
     returns: Array  # [N] f32 return of the ended episode (0 until then)
     lengths: Array  # [N] i32 its length
     key: Array  # PRNG key of the loop
+    t: Array  # [] i32 steps taken
 
 
 def make_evaluate(
@@ -45,7 +46,8 @@ def make_evaluate(
 ):
     """Build jitted evaluate(params[G], contexts[G, K, C], keys[G, 2]) -> EvalOut.
 
-    `steps` caps the scan (default: the whole episode); unfinished episodes report 0.
+    `steps` caps the loop (default: the whole episode), which ends early once every
+    episode has ended; unfinished episodes report 0.
     `mesh` (sharding.agent_mesh) splits the agents over devices. `infer`
     (infer.InferredPolicy) acts with the context inferred from the episode instead of
     the true one: then evaluate(..., candidates[G, M, C]) also returns the estimates.
@@ -85,6 +87,7 @@ def make_evaluate(
                 returns=jnp.where(finish, st.ep_return, c.returns),
                 lengths=jnp.where(finish, st.t, c.lengths),
                 key=key,
+                t=c.t + 1,
             ), None
 
         act0 = rollout.initial(env, agent, params, k_reset, pools)
@@ -96,8 +99,18 @@ def make_evaluate(
             returns=jnp.zeros((n,), jnp.float32),
             lengths=jnp.zeros((n,), jnp.int32),
             key=k_loop,
+            t=jnp.zeros((), jnp.int32),
         )
-        out, _ = jax.lax.scan(body, init, None, steps)
+        if infer is None:
+            # Stop once every episode has ended: later steps change no return or
+            # length, and a weak agent's episodes end long before the time limit.
+            out = jax.lax.while_loop(
+                lambda c: (c.t < steps) & ~c.done.all(),
+                lambda c: body(c, None)[0],
+                init,
+            )
+        else:  # the estimates are recorded at fixed steps: run them all
+            out, _ = jax.lax.scan(body, init, None, steps)
         shape = (num_contexts, episodes)
         est = None
         if infer is not None:

@@ -49,7 +49,9 @@ def reference_actor_loss(cfg, agent, actor, wm_p, critic, start, ctx, n0, key, d
     return (sg(weight[:-1]) * (pg - m.actor_entropy * ent)).mean()
 
 
-@pytest.mark.parametrize("space", ["continuous", "discrete"])
+@pytest.mark.parametrize(
+    "space", ["continuous", pytest.param("discrete", marks=pytest.mark.slow)]
+)  # discrete: its actor loss is the recomputing form; pytest -m slow (CI runs it)
 def test_actor_loss_and_gradient_match_the_recomputing_form(space):
     # A large entropy scale, so that the entropy term is visible in loss and gradient.
     cfg = parse(["model=debug", "mode=crssm", "model.actor_entropy=0.5"])

@@ -117,6 +117,7 @@ def test_random_rows_are_the_same_whatever_the_run(run_dir, tmp_path):
     assert [r for r in _rows(other) if r["policy"] == "random"] == rnd
 
 
+@pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_deterministic_policy_option(run_dir):
     eval_run.evaluate_run(
         run_dir, episodes=2, deterministic=True, random_baseline=False

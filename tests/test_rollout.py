@@ -79,8 +79,10 @@ def reference_evaluate(env, agent, episodes, deterministic, random_policy, steps
 @pytest.mark.parametrize(
     "deterministic,random_policy",
     [
-        (False, False),
-        pytest.param(True, False, marks=pytest.mark.slow),  # pytest -m slow (CI)
+        # All three under pytest -m slow (CI runs them): the step itself is checked
+        # by test_step_row_is_the_replay_row.
+        pytest.param(False, False, marks=pytest.mark.slow),
+        pytest.param(True, False, marks=pytest.mark.slow),
         pytest.param(False, True, marks=pytest.mark.slow),
     ],
 )

@@ -331,6 +331,7 @@ def test_parity_with_c_mujoco(sim):
 # ---------------------------------------------------------------- batching & episodes
 
 
+@pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_batch_over_eval_contexts_matches_single_envs(sim):
     actions = jax.random.uniform(jax.random.key(1), (84, T, 6), minval=-1, maxval=1)
     _, rows = sim["batch"](sim["states"], actions)
@@ -366,6 +367,7 @@ def test_same_key_same_trajectory_contexts_diverge(sim):
     assert np.abs(np.asarray(a["obs"]) - np.asarray(c["obs"])).max() > 0.1
 
 
+@pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_time_limit_marks_terminal_then_resets(sim):
     state = _take(sim["states"], 5).replace(t=jnp.int32(999))
     _, rows = sim["single"](state, jnp.zeros((T, 6)))
