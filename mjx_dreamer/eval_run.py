@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -9,12 +10,32 @@ import time
 import jax
 import numpy as np
 
+from mjx_dreamer import config as C
 from mjx_dreamer import io, sharding
 from mjx_dreamer.config import RANDOM_SEEDS
 from mjx_dreamer.evaluate import make_evaluate
 from mjx_dreamer.runs import load_run
 
 EVAL_FILE = "eval.jsonl"
+
+
+# Built evaluation programs by (config, options): evaluating several runs of one config
+# (eval.py run_a run_b, the study's programs) traces and compiles each program once.
+_PROGRAMS: dict[tuple, object] = {}
+
+
+def _program(run, episodes: int, deterministic: bool, random_policy: bool, mesh):
+    """make_evaluate for this run's config, built once per process."""
+    cfg = dataclasses.replace(run.cfg, run_dir="", resume="")
+    devices = None if mesh is None else tuple(d.id for d in mesh.devices.flat)
+    key = (C.dumps(cfg), episodes, deterministic, random_policy, devices)
+    if key not in _PROGRAMS:
+        if len(_PROGRAMS) >= 8:
+            _PROGRAMS.pop(next(iter(_PROGRAMS)))
+        _PROGRAMS[key] = make_evaluate(
+            run.env, run.agent, episodes, deterministic, random_policy, mesh=mesh
+        )
+    return _PROGRAMS[key]
 
 
 def method(mode: str, setting: str) -> str:
@@ -75,7 +96,7 @@ def evaluate_run(
         contexts = np.broadcast_to(grid, (len(specs), *grid.shape))  # [G, 84, C]
     key = jax.random.PRNGKey(seed)
     keys = jax.random.split(key, len(specs))
-    evaluate = make_evaluate(env, run.agent, episodes, deterministic, mesh=run.mesh)
+    evaluate = _program(run, episodes, deterministic, False, run.mesh)
     t0 = time.time()
     out = sharding.to_host(evaluate(run.params, contexts, keys))
     seconds = time.time() - t0
@@ -125,7 +146,7 @@ def _random_rows(run, episodes, seed, grid_index):
     keys = np.stack(
         [np.asarray(jax.random.fold_in(jax.random.PRNGKey(seed), s)) for s in seeds]
     )
-    evaluate = make_evaluate(run.env, run.agent, episodes, random_policy=True)
+    evaluate = _program(run, episodes, False, True, None)
     ctx = np.broadcast_to(contexts, (len(seeds), *contexts.shape))
     out = sharding.to_host(evaluate(first, ctx, keys))
     rows = []

@@ -1,5 +1,5 @@
-"""Test setup: CPU only, two XLA host devices as the CLI uses on 2 cores, a persistent
-compilation cache (walker jits are 5-20 s)."""
+"""Test setup: CPU only, two XLA host devices as the CLI uses on 2 cores, unoptimised
+XLA code generation and a persistent compilation cache (walker jits are 5-20 s)."""
 
 import os
 import subprocess
@@ -8,6 +8,13 @@ import sys
 import pytest
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# The tests' programs are tiny and each compiles once: XLA's LLVM optimisation passes
+# cost more than they save (about 40% of the suite's CPU time). Entry scripts run by
+# the tests inherit the flag; the timed benchmarks in bench/ never set it.
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0"
+    ).strip()
 # As train.py does on a 2-core machine: 2-agent batches in the tests run sharded.
 from mjx_dreamer.sharding import use_host_devices  # noqa: E402
 

@@ -145,7 +145,8 @@ def test_two_processes_equal_one_process(full_run, tmp_path):
         port = s.getsockname()[1]
     env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_NUM_PROCESSES="2")
     env |= dict(JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{port}")
-    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=1"
+    flags = [f for f in env["XLA_FLAGS"].split() if "device_count" not in f]
+    env["XLA_FLAGS"] = " ".join(flags + ["--xla_force_host_platform_device_count=1"])
     run = tmp_path / "dist"
     cmd = [sys.executable, "train.py", *BASE, f"steps={PREFILL + 3 * CHUNK}"]
     cmd += ["seeds=0,42", f"run_dir={run}"]
