@@ -111,6 +111,7 @@ def test_wm_loss_decreases_and_concat_reconstructs_context():
     assert preds["context"].shape == batch.context.shape
 
 
+@pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_observe_scan_equals_obs_step_loop():
     cfg, agent, _, _ = build("crssm")
     wm = agent.wm

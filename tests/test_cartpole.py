@@ -283,6 +283,7 @@ def _env_run(dynamics, batched):
     return jax.jit(run)
 
 
+@pytest.mark.slow  # pytest -m slow (CI runs it); contexts change physics: tests above
 def test_batch_over_84_grid_contexts_matches_single_envs():
     grid = jnp.asarray(CTX.grid()[0])
     pools = grid[:, None, :]  # [84, 1, 2]: each env fixed to one grid context
