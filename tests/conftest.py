@@ -40,7 +40,7 @@ def run_cli(script, *args, timeout=300, env=None):
 # One tiny trained run shared by the training, evaluation and inference tests: the
 # debug preset's prefill (124 steps) and 3 chunks of 10 updates (40 steps), 2 agents
 # (split over the 2 devices), sampled gravity and pole length. Tests that alter a run
-# copy it first; the program compiles once per test session.
+# copy it first; the program compiles once per pytest process.
 DEBUG_RUN = [
     "env=cartpole",
     "model=debug",
