@@ -9,35 +9,18 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import chex
-import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
 from mjx_dreamer import dists
 from mjx_dreamer.config import Config
-from mjx_dreamer.nets import MLP, Head, Linear
+from mjx_dreamer.nets import Head
 from mjx_dreamer.rssm import RSSMState
 from mjx_dreamer.world_model import WorldModel
 
 Array = jax.Array
 Params = Any
 sg = jax.lax.stop_gradient
-
-
-class Actor(nn.Module):
-    """[..., F] -> raw action params: logits [..., A] or (mu, sigma) raw [..., 2A]."""
-
-    layers: int
-    units: int
-    action_size: int
-    discrete: bool
-    dtype: Any = jnp.float32
-
-    @nn.compact
-    def __call__(self, feat: Array) -> Array:
-        h = MLP(self.layers, self.units, self.dtype)(feat)
-        out = self.action_size if self.discrete else 2 * self.action_size
-        return Linear(out, 1.0, self.dtype)(h)
 
 
 class ImagTraj(NamedTuple):
@@ -110,7 +93,9 @@ def make_behavior(
     dtype = jnp.bfloat16 if m.compute_dtype == "bfloat16" else jnp.float32
     bins = dists.twohot_bins(m.bins)
     gamma, lam, H = m.discount, m.lam, m.horizon
-    actor = Actor(m.head_layers, m.head_units, action_size, discrete, dtype)
+    # The actor's raw output: logits [..., A] or (mu, sigma) raw [..., 2A].
+    raw = action_size if discrete else 2 * action_size
+    actor = Head(m.head_layers, m.head_units, raw, 1.0, dtype)
     critic = Head(m.head_layers, m.head_units, m.bins, 0.0, dtype)
     dummy = jnp.zeros((1, feat_dim))
 
