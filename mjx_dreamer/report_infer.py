@@ -22,6 +22,15 @@ INFER_FILE = "infer.jsonl"
 SHOWN = ("crssm", "concat")  # methods that can infer, in table order
 
 
+def _save(fig, out_dir: str, name: str) -> None:
+    """Lay out, write out_dir/name as a PNG at 90 dpi and close the figure."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(os.path.join(out_dir, name), dpi=90)
+    plt.close(fig)
+
+
 def split_rows(rows: list[dict]) -> tuple[list[dict], list[dict]]:
     """(given-context rows, inferred-context rows) by their context_source marker."""
     given = [r for r in rows if r.get("context_source", "given") == "given"]
@@ -250,11 +259,7 @@ def _plot(out_dir, env, obs, setting, mode, rows, space, dims, err) -> None:
             title=f"{env} {obs} {mode}, trained {setting}: end of episode",
         )
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(
-        os.path.join(out_dir, f"infer_error_{env}_{obs}_{setting}_{mode}.png"), dpi=90
-    )
-    plt.close(fig)
+    _save(fig, out_dir, f"infer_error_{env}_{obs}_{setting}_{mode}.png")
     fig, ax = plt.subplots(figsize=(6, 4))
     for g, e in err.items():
         at = np.asarray(e["at_norm"], np.float64)
@@ -267,8 +272,4 @@ def _plot(out_dir, env, obs, setting, mode, rows, space, dims, err) -> None:
         title=f"{env} {obs} {mode}, trained {setting}",
     )
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(
-        os.path.join(out_dir, f"infer_steps_{env}_{obs}_{setting}_{mode}.png"), dpi=90
-    )
-    plt.close(fig)
+    _save(fig, out_dir, f"infer_steps_{env}_{obs}_{setting}_{mode}.png")
