@@ -220,21 +220,19 @@ def make_agent(
             )
             cf_metrics["imag/counterfactual"] = mask.mean()
 
-        actor_grad = jax.value_and_grad(beh.actor_loss, has_aux=True)
+        # One gradient for both: the critic's forward pass over the rollout is shared.
+        ac_grad = jax.value_and_grad(beh.actor_critic_loss, has_aux=True)
         args = (start, context, n0, state.retnorm_lo, state.retnorm_hi, k_imag)
-        (_, (traj, ret, lo, hi, a_metrics)), grads = actor_grad(
-            state.actor, wm_params, state.critic, *args
+        (_, (_, _, lo, hi, ac_metrics)), (a_grads, c_grads) = ac_grad(
+            (state.actor, state.critic), wm_params, state.slow_critic, *args
         )
-        a_metrics["actor/grad_norm"] = optax.tree.norm(grads)
+        ac_metrics["actor/grad_norm"] = optax.tree.norm(a_grads)
+        ac_metrics["critic/grad_norm"] = optax.tree.norm(c_grads)
         actor, actor_opt = apply_gradients(
-            actor_tx, grads, state.actor_opt, state.actor
+            actor_tx, a_grads, state.actor_opt, state.actor
         )
-
-        critic_grad = jax.value_and_grad(beh.critic_loss, has_aux=True)
-        (_, c_metrics), grads = critic_grad(state.critic, state.slow_critic, traj, ret)
-        c_metrics["critic/grad_norm"] = optax.tree.norm(grads)
         critic, critic_opt = apply_gradients(
-            critic_tx, grads, state.critic_opt, state.critic
+            critic_tx, c_grads, state.critic_opt, state.critic
         )
         slow = slow_critic_ema(
             critic, state.slow_critic, state.updates, m.slow_critic_fraction
@@ -251,6 +249,6 @@ def make_agent(
             retnorm_hi=hi,
             updates=state.updates + 1,
         )
-        return new_state, {**metrics, **a_metrics, **c_metrics, **cf_metrics}
+        return new_state, {**metrics, **ac_metrics, **cf_metrics}
 
     return Agent(init, initial_carry, act, random_action, update, wm, beh)

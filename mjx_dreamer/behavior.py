@@ -5,6 +5,7 @@ Follows docs/method.md 5 (DreamerV3-2023 ``ImagActorCritic`` + ``VFunction``).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -74,6 +75,31 @@ def retnorm_scale(lo: Array, hi: Array, limit: float) -> Array:
     return jnp.maximum(limit, hi - lo)
 
 
+@functools.partial(jax.custom_vjp, nondiff_argnums=(0,))
+def split_grad(f: Callable, params: Params, x: Array) -> tuple[Array, Array]:
+    """y = f(params, x) computed once -> (y_x, y_p): y_x carries d/dx only, y_p d/dparams.
+
+    The actor loss needs the critic's value with its gradient to the imagined states,
+    the critic loss the same outputs with their gradient to the critic's parameters;
+    one forward pass serves both (each half of the backward pass runs once).
+    """
+    y = f(params, x)
+    return y, y
+
+
+def _split_fwd(f, params, x):
+    y, vjp = jax.vjp(f, params, x)
+    return (y, y), vjp
+
+
+def _split_bwd(f, vjp, cts):
+    ct_x, ct_p = cts
+    return vjp(ct_p)[0], vjp(ct_x)[1]  # XLA drops the unused half of each
+
+
+split_grad.defvjp(_split_fwd, _split_bwd)
+
+
 class Behavior(NamedTuple):
     """Record of pure actor-critic functions."""
 
@@ -83,6 +109,9 @@ class Behavior(NamedTuple):
     value: Callable  # (critic params, feat [..., F]) -> mean value [...]
     actor_loss: Callable  # (actor, wm, critic, start [M], context, n0, lo, hi, key)
     critic_loss: Callable  # (critic, slow critic, traj, ret [H, M]) -> (loss, metrics)
+    # ((actor, critic), wm, slow critic, start [M], context, n0, lo, hi, key): both
+    # losses summed, the critic run once over the rollout (what the update calls)
+    actor_critic_loss: Callable
 
 
 def make_behavior(
@@ -109,11 +138,12 @@ def make_behavior(
         return dists.twohot_mean(critic.apply({"params": params}, feat), bins)
 
     def imagine(actor_params, wm_params, critic_params, start, context, n0, key):
-        """Roll H steps from start [M] with pi(sg s_k) -> (ImagTraj [H+1, M], pi_k).
+        """Roll H steps from start [M] with pi(sg s_k) -> (ImagTraj [H+1, M], pi_k, logits).
 
         pi_k is the policy's distribution at s_k as the rollout computed it (with the
         actor's gradient), for the entropy term: running the actor on the same sg(s_k)
-        again costs as much as its forward and backward pass over the rollout.
+        again costs as much as its forward and backward pass over the rollout. logits
+        [H+1, M, bins] are the critic's at sg(s_k), with the critic's gradient.
         """
         ctx = jnp.broadcast_to(context, (H + 1,) + context.shape)
 
@@ -130,10 +160,16 @@ def make_behavior(
         cont = wm.cont(wm_params, later, ctx[1:])
         cont = jnp.concatenate([n0[None].astype(cont.dtype), cont], 0)
         weight = return_weights(cont, gamma)
-        val = value(critic_params, wm.features(states, ctx))
-        return ImagTraj(states, actions, reward, cont, weight, val, ctx), dist
+        feat = wm.features(states, ctx)
+        apply = lambda p, x: critic.apply({"params": p}, x)
+        # logits for the actor (gradient to the states) and for the critic loss
+        # (gradient to the critic's parameters): one forward pass.
+        logits, critic_logits = split_grad(apply, critic_params, feat)
+        val = dists.twohot_mean(logits, bins)
+        traj = ImagTraj(states, actions, reward, cont, weight, val, ctx)
+        return traj, dist, critic_logits
 
-    def actor_loss(
+    def actor_terms(
         actor_params, wm_params, critic_params, start, context, n0, lo, hi, key
     ):
         """Imagine, then REINFORCE (discrete) or dynamics backprop (continuous) loss."""
@@ -141,7 +177,7 @@ def make_behavior(
         chex.assert_shape(n0, start.deter.shape[:1])
         # REINFORCE needs no gradient through the rollout: cut it at the params.
         roll_params = sg(actor_params) if discrete else actor_params
-        traj, rollout_dist = imagine(
+        traj, rollout_dist, critic_logits = imagine(
             roll_params, wm_params, critic_params, start, context, n0, key
         )
         ret = lambda_return(traj.reward, traj.cont, traj.value, gamma, lam)
@@ -176,17 +212,47 @@ def make_behavior(
         }
         if not discrete:
             metrics["actor/std"] = dist.std.mean()
-        return loss, (jax.tree.map(sg, traj), sg(ret), lo, hi, metrics)
+        aux = (jax.tree.map(sg, traj), sg(ret), lo, hi, metrics)
+        return loss, aux, critic_logits
 
-    def critic_loss(critic_params, slow_params, traj: ImagTraj, ret: Array):
-        """-log p(sg R) - reg log p(sg slow mean), weighted by sg(w), over k < H."""
+    def actor_loss(
+        actor_params, wm_params, critic_params, start, context, n0, lo, hi, key
+    ):
+        """-> (loss, (sg traj [H+1, M], sg ret [H, M], lo, hi, metrics))."""
+        args = (actor_params, wm_params, sg(critic_params), start, context, n0)
+        loss, aux, _ = actor_terms(*args, lo, hi, key)
+        return loss, aux
+
+    def critic_terms(logits, slow_params, traj: ImagTraj, ret: Array):
+        """-log p(sg R) - reg log p(sg slow mean) of logits [H, M, bins], sg(w)-weighted."""
         feat = sg(wm.features(traj.state, traj.context))[:-1]
-        logits = critic.apply({"params": critic_params}, feat)
         slow = dists.twohot_mean(critic.apply({"params": slow_params}, feat), bins)
         loss = -dists.twohot_log_prob(logits, sg(ret), bins)
         loss -= m.slow_critic_reg * dists.twohot_log_prob(logits, sg(slow), bins)
         loss = (loss * sg(traj.weight[:-1])).mean()
         return loss, {"critic/loss": loss, "critic/slow_mean": slow.mean()}
+
+    def critic_loss(critic_params, slow_params, traj: ImagTraj, ret: Array):
+        """The critic loss over k < H, the critic run on the rollout's sg(s_k)."""
+        feat = sg(wm.features(traj.state, traj.context))[:-1]
+        logits = critic.apply({"params": critic_params}, feat)
+        return critic_terms(logits, slow_params, traj, ret)
+
+    def actor_critic_loss(
+        params, wm_params, slow_params, start, context, n0, lo, hi, key
+    ):
+        """actor_loss + critic_loss with (actor, critic) = params: the same gradients.
+
+        The critic's gradient comes from its loss only, the actor's from its own (the
+        critic loss sees the rollout and returns through sg); the critic's forward
+        pass over the rollout is shared (split_grad) -> (loss, aux of actor_loss).
+        """
+        actor_params, critic_params = params
+        args = (actor_params, wm_params, critic_params, start, context, n0, lo, hi)
+        a_loss, aux, logits = actor_terms(*args, key)
+        traj, ret, *_, metrics = aux
+        c_loss, c_metrics = critic_terms(logits[:-1], slow_params, traj, ret)
+        return a_loss + c_loss, (*aux[:4], {**metrics, **c_metrics})
 
     def init_actor(key):
         return actor.init(key, dummy)["params"]
@@ -194,4 +260,12 @@ def make_behavior(
     def init_critic(key):
         return critic.init(key, dummy)["params"]
 
-    return Behavior(init_actor, init_critic, policy, value, actor_loss, critic_loss)
+    return Behavior(
+        init_actor,
+        init_critic,
+        policy,
+        value,
+        actor_loss,
+        critic_loss,
+        actor_critic_loss,
+    )

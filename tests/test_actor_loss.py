@@ -92,3 +92,49 @@ def test_actor_loss_and_gradient_match_the_recomputing_form(space):
         1e-4,
     )
     assert np.isfinite(float(metrics["actor/ent"]))
+
+
+def test_actor_critic_loss_gives_the_two_separate_gradients():
+    # The update's one gradient over (actor, critic), whose critic runs once over the
+    # rollout, against actor_loss's gradient (actor) and critic_loss's (critic).
+    cfg = parse(["model=debug", "mode=crssm"])
+    n_obs, A = SIZES["continuous"]
+    agent = make_agent(cfg, n_obs, A, False, False, C)
+    beh = agent.behavior
+    state = perturbed(agent.init(jax.random.PRNGKey(0)), jax.random.PRNGKey(1))
+    # a slow critic unlike the fast one, so that its regulariser term is not trivial
+    slow = perturbed(state, jax.random.PRNGKey(5)).critic
+    batch = random_batch(jax.random.PRNGKey(2), cfg, "continuous")
+    post = agent.wm.observe(state.wm, batch, jax.random.PRNGKey(3))
+    flat = lambda x: sg(x).reshape((-1,) + x.shape[2:])
+    start, ctx = jax.tree.map(flat, post), flat(batch.context)
+    n0 = 1.0 - flat(batch.is_terminal).astype(jnp.float32)
+    args = (start, ctx, n0, jnp.zeros(()), jnp.zeros(()), jax.random.PRNGKey(4))
+
+    @jax.jit
+    def separate(actor, critic):
+        a_grad = jax.value_and_grad(beh.actor_loss, has_aux=True)
+        (a_loss, (traj, ret, *_)), ga = a_grad(actor, state.wm, critic, *args)
+        c_loss, gc = jax.value_and_grad(
+            lambda c: beh.critic_loss(c, slow, traj, ret)[0]
+        )(critic)
+        return a_loss + c_loss, ga, gc
+
+    @jax.jit
+    def joint(actor, critic):
+        f = jax.value_and_grad(beh.actor_critic_loss, has_aux=True)
+        (loss, _), (ga, gc) = f((actor, critic), state.wm, slow, *args)
+        return loss, ga, gc
+
+    loss, ga, gc = joint(state.actor, state.critic)
+    ref_loss, ref_ga, ref_gc = separate(state.actor, state.critic)
+    np.testing.assert_allclose(float(loss), float(ref_loss), rtol=1e-5)
+    for g, ref in ((ga, ref_ga), (gc, ref_gc)):
+        assert_trees_close(*_scaled(g, ref), 1e-5)
+
+
+def _scaled(a, b):
+    """Both gradient trees divided by b's largest entry (which must be non-zero)."""
+    scale = max(float(jnp.abs(v).max()) for v in jax.tree.leaves(b))
+    assert scale > 0
+    return (jax.tree.map(lambda v: v / scale, t) for t in (a, b))

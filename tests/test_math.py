@@ -12,6 +12,7 @@ from mjx_dreamer.behavior import (
     retnorm_scale,
     retnorm_update,
     return_weights,
+    split_grad,
 )
 from mjx_dreamer.nets import ImageDecoder, Upsample, symexp, symlog
 from mjx_dreamer.world_model import kl_losses, reconstruction_losses
@@ -227,6 +228,23 @@ def test_actor_distributions():
     np.testing.assert_allclose(
         bern, np.log([1 / (1 + np.exp(-0.3)), 1 / (1 + np.exp(-2))])
     )
+
+
+def test_split_grad_routes_each_output_to_one_argument():
+    # y = p * x once; y_x takes the gradient to x only, y_p to p only.
+    f = lambda p, x: p * x
+    p, x = jnp.array([2.0, 3.0]), jnp.array([5.0, 7.0])
+
+    def loss(p, x):
+        y_x, y_p = split_grad(f, p, x)
+        return (y_x**2).sum() + 10.0 * y_p.sum()
+
+    gp, gx = jax.grad(loss, (0, 1))(p, x)
+    np.testing.assert_allclose(gp, 10.0 * x)  # from y_p only
+    np.testing.assert_allclose(gx, 2.0 * p * x * p)  # from y_x only
+    y_x, y_p = split_grad(f, p, x)
+    np.testing.assert_array_equal(y_x, p * x)
+    np.testing.assert_array_equal(y_p, p * x)
 
 
 def test_upsample_equals_conv_transpose():
