@@ -1,13 +1,16 @@
 """Run one Table-1 block (train, evaluate, report): ``python study.py block=cartpole-features``.
 
 python study.py [block=cartpole-features|cartpole-pixels|walker-features] [out=runs/study-<block>]
-                [seeds=10] [episodes=50] [keep=results/<folder>]
+                [seeds=10] [episodes=50] [keep=results/<folder>] [settings=a,b]
                 [train.py overrides, e.g. model.compute_dtype=bfloat16]
 
 Trains every mode program of the block with the model=study preset (docs/study.md), writes
 each program's eval.jsonl as soon as it finishes (keep= also copies its small files there,
-gzipped), then <out>/report and <out>/report/claims.md. Rerun the same command to resume a
-block that was cut short. Exit status: 2 bad input, 1 a failed run.
+gzipped), then <out>/report and <out>/report/claims.md over every program evaluated in
+<out>. Rerun the same command to resume a block that was cut short. settings= runs a slice
+of the block (e.g. settings=single_1: programs hidden-single_1, crssm-single_1,
+concat-single_1); slices run one after another into one out= add up to the block.
+Exit status: 2 bad input, 1 a failed run.
 """
 
 from __future__ import annotations

@@ -59,7 +59,34 @@ BLOCKS = {
         steps=100_000,
     ),
 }
-KEYS = {"block": str, "out": str, "seeds": int, "episodes": int, "keep": str}
+KEYS = {
+    "block": str,
+    "out": str,
+    "seeds": int,
+    "episodes": int,
+    "keep": str,
+    "settings": str,
+}
+
+
+def programs(block: Block, settings: str = "") -> tuple[Program, ...]:
+    """The block's programs, or with settings="a,b" a slice of them: each program
+    restricted to those settings and named after them (e.g. ``crssm-single_1``), so that
+    slices run one at a time accumulate in one out folder (the CPU protocol)."""
+    if not settings:
+        return block.programs
+    want = settings.split(",")
+    known = sorted({s for p in block.programs for s in p.setting.split(",")})
+    bad = [s for s in want if s not in known]
+    if bad:
+        raise C.ConfigError(f"settings: {bad} not in this block's settings {known}")
+    out = []
+    for p in block.programs:
+        sel = [s for s in p.setting.split(",") if s in want]
+        if sel:
+            name = f"{p.name}-{'+'.join(sel)}"
+            out.append(p._replace(name=name, setting=",".join(sel)))
+    return tuple(out)
 
 
 def parse(argv: list[str]) -> tuple[dict, list[str]]:
@@ -70,6 +97,7 @@ def parse(argv: list[str]) -> tuple[dict, list[str]]:
         "seeds": 10,
         "episodes": 50,
         "keep": "",  # a folder (e.g. in results/) that gets each finished program's files
+        "settings": "",  # a slice of the block: only these training settings
     }
     rest = []
     for arg in argv:
@@ -85,7 +113,7 @@ def parse(argv: list[str]) -> tuple[dict, list[str]]:
     if opts["episodes"] < 1:
         raise C.ConfigError("episodes must be >= 1")
     opts["out"] = opts["out"] or os.path.join("runs", "study-" + opts["block"])
-    for p in BLOCKS[opts["block"]].programs:  # every program's config parses
+    for p in programs(BLOCKS[opts["block"]], opts["settings"]):  # every config parses
         C.parse(program_args(opts, p, rest))
     return opts, rest
 
@@ -145,11 +173,12 @@ def run(opts: dict, overrides: list[str]) -> dict:
     log = json.load(open(log_path)) if os.path.exists(log_path) else {"programs": {}}
     log.update(block=opts["block"], seeds=opts["seeds"], overrides=overrides)
     log.setdefault("devices", []).append(_device())
-    dirs = []
-    for i, p in enumerate(b.programs):
+    evaluated = lambda n: os.path.exists(os.path.join(out, n, eval_run.EVAL_FILE))
+    # Random baselines once per block: the first program evaluated in it gets them.
+    have_random = any(map(evaluated, os.listdir(out)))
+    for p in programs(b, opts["settings"]):
         d = os.path.join(out, p.name)
-        dirs.append(d)
-        if os.path.exists(os.path.join(d, eval_run.EVAL_FILE)):
+        if evaluated(p.name):
             print(f"[study] {p.name}: evaluated already, skipped", flush=True)
             continue
         resume = os.path.exists(os.path.join(d, io.CHECKPOINT))
@@ -158,8 +187,10 @@ def run(opts: dict, overrides: list[str]) -> dict:
         t0 = time.time()
         trainer.train(trainer.resolve(argv))
         t1 = time.time()
-        # Random baselines once per block: the first program's rows serve every one.
-        info = eval_run.evaluate_run(d, opts["episodes"], random_baseline=i == 0)
+        info = eval_run.evaluate_run(
+            d, opts["episodes"], random_baseline=not have_random
+        )
+        have_random = True
         rec = log["programs"].setdefault(p.name, {})
         rec.update(
             args=argv,
@@ -173,6 +204,8 @@ def run(opts: dict, overrides: list[str]) -> dict:
         if opts["keep"]:
             keep(d, os.path.join(opts["keep"], p.name))
             keep(out, opts["keep"], ("study.json",))
+    # The report covers every evaluated program in out (slices run earlier too).
+    dirs = [os.path.join(out, n) for n in sorted(os.listdir(out)) if evaluated(n)]
     rep = os.path.join(out, "report")
     if report.main([*dirs, f"expert={b.expert}", f"out={rep}"]) != 0:
         raise ValueError(f"the report refused the runs in {out} (its error is above)")

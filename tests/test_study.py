@@ -39,6 +39,24 @@ def test_blocks_cover_table_1_and_share_default_with_hidden():
     )
 
 
+def test_a_slice_restricts_each_program_to_the_settings_and_names_it_so():
+    b = study.BLOCKS["cartpole-features"]
+    assert study.programs(b) == b.programs
+    sl = {p.name: p for p in study.programs(b, "single_1")}
+    assert set(sl) == {"hidden-single_1", "crssm-single_1", "concat-single_1"}
+    assert {p.setting for p in sl.values()} == {"single_1"}
+    assert [p.name for p in study.programs(b, "default")] == ["hidden-default"]
+    both = study.programs(b, "default,dual")
+    assert [(p.name, p.setting) for p in both] == [
+        ("hidden-default+dual", "default,dual"),
+        ("crssm-dual", "dual"),
+        ("concat-dual", "dual"),
+    ]
+    opts, _ = study.parse(["settings=single_1", "out=/tmp/x"])
+    cfg = C.parse(study.program_args(opts, sl["crssm-single_1"], []))
+    assert cfg.setting == ("single_1",) and cfg.run_dir == "/tmp/x/crssm-single_1"
+
+
 @pytest.mark.parametrize(
     "argv, needle",
     [
@@ -47,6 +65,8 @@ def test_blocks_cover_table_1_and_share_default_with_hidden():
         (["seeds=11"], "seeds must be"),
         (["episodes=0"], "episodes must be"),
         (["model.detr=3"], "did you mean 'model.deter'"),
+        (["settings=single_2"], "not in this block's settings"),
+        (["settings=experts"], "not in this block's settings"),  # Walker's only
     ],
 )
 def test_bad_study_arguments_are_refused(argv, needle):
