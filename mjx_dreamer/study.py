@@ -165,7 +165,7 @@ def convergence(run_dir: str, target: float) -> list[dict]:
 
 def run(opts: dict, overrides: list[str]) -> dict:
     """Train, evaluate (writing eval.jsonl per program) and report one block."""
-    from mjx_dreamer import eval_run, io, report, trainer
+    from mjx_dreamer import eval_run, io, trainer
 
     out, b = opts["out"], BLOCKS[opts["block"]]
     os.makedirs(out, exist_ok=True)
@@ -207,6 +207,13 @@ def run(opts: dict, overrides: list[str]) -> dict:
     # The report covers every evaluated program in out (slices run earlier too).
     dirs = [os.path.join(out, n) for n in sorted(os.listdir(out)) if evaluated(n)]
     rep = os.path.join(out, "report")
+    try:  # an offline GPU host may lack the report's libraries (rliable, matplotlib)
+        from mjx_dreamer import report
+    except ImportError as e:
+        print(
+            f"[study] no report here ({e}); run: python eval.py report {' '.join(dirs)}"
+        )
+        return log
     if report.main([*dirs, f"expert={b.expert}", f"out={rep}"]) != 0:
         raise ValueError(f"the report refused the runs in {out} (its error is above)")
     with open(os.path.join(rep, "scores.json")) as f:
