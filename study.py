@@ -2,6 +2,7 @@
 
 python study.py [block=cartpole-features|cartpole-pixels|walker-features] [out=runs/study-<block>]
                 [seeds=10] [episodes=50] [keep=results/<folder>] [settings=a,b]
+                [programs=hidden,crssm,concat]
                 [train.py overrides, e.g. model.compute_dtype=bfloat16]
 
 Trains every mode program of the block with the model=study preset (docs/study.md), writes
@@ -9,7 +10,8 @@ each program's eval.jsonl as soon as it finishes (keep= also copies its small fi
 gzipped), then <out>/report and <out>/report/claims.md over every program evaluated in
 <out>. Rerun the same command to resume a block that was cut short. settings= runs a slice
 of the block (e.g. settings=single_1: programs hidden-single_1, crssm-single_1,
-concat-single_1); slices run one after another into one out= add up to the block.
+concat-single_1); slices run one after another into one out= add up to the block;
+programs= keeps only the named programs of the block (or of the slice).
 Exit status: 2 bad input, 1 a failed run.
 """
 

@@ -66,13 +66,23 @@ KEYS = {
     "episodes": int,
     "keep": str,
     "settings": str,
+    "programs": str,
 }
 
 
-def programs(block: Block, settings: str = "") -> tuple[Program, ...]:
+def programs(block: Block, settings: str = "", only: str = "") -> tuple[Program, ...]:
     """The block's programs, or with settings="a,b" a slice of them: each program
     restricted to those settings and named after them (e.g. ``crssm-single_1``), so that
-    slices run one at a time accumulate in one out folder (the CPU protocol)."""
+    slices run one at a time accumulate in one out folder (the CPU protocol); with
+    only="crssm,..." just those of the programs (by mode program name)."""
+    names = [p.name for p in block.programs]
+    bad = [n for n in only.split(",") if n and n not in names]
+    if bad:
+        raise C.ConfigError(f"programs: {bad} not in this block's programs {names}")
+    if only:
+        block = block._replace(
+            programs=tuple(p for p in block.programs if p.name in only.split(","))
+        )
     if not settings:
         return block.programs
     want = settings.split(",")
@@ -98,6 +108,7 @@ def parse(argv: list[str]) -> tuple[dict, list[str]]:
         "episodes": 50,
         "keep": "",  # a folder (e.g. in results/) that gets each finished program's files
         "settings": "",  # a slice of the block: only these training settings
+        "programs": "",  # only these of its programs (hidden, crssm, concat, experts)
     }
     rest = []
     for arg in argv:
@@ -113,9 +124,13 @@ def parse(argv: list[str]) -> tuple[dict, list[str]]:
     if opts["episodes"] < 1:
         raise C.ConfigError("episodes must be >= 1")
     opts["out"] = opts["out"] or os.path.join("runs", "study-" + opts["block"])
-    for p in programs(BLOCKS[opts["block"]], opts["settings"]):  # every config parses
+    for p in _selected(opts):  # every program's config parses
         C.parse(program_args(opts, p, rest))
     return opts, rest
+
+
+def _selected(opts: dict) -> tuple[Program, ...]:
+    return programs(BLOCKS[opts["block"]], opts["settings"], opts["programs"])
 
 
 def program_args(opts: dict, p: Program, overrides: list[str]) -> list[str]:
@@ -176,7 +191,7 @@ def run(opts: dict, overrides: list[str]) -> dict:
     evaluated = lambda n: os.path.exists(os.path.join(out, n, eval_run.EVAL_FILE))
     # Random baselines once per block: the first program evaluated in it gets them.
     have_random = any(map(evaluated, os.listdir(out)))
-    for p in programs(b, opts["settings"]):
+    for p in _selected(opts):
         d = os.path.join(out, p.name)
         if evaluated(p.name):
             print(f"[study] {p.name}: evaluated already, skipped", flush=True)

@@ -52,6 +52,12 @@ def test_a_slice_restricts_each_program_to_the_settings_and_names_it_so():
         ("crssm-dual", "dual"),
         ("concat-dual", "dual"),
     ]
+    only = study.programs(b, "single_1", "crssm")
+    assert [p.name for p in only] == ["crssm-single_1"]
+    assert [p.name for p in study.programs(b, "", "concat,hidden")] == [
+        "hidden",
+        "concat",
+    ]
     opts, _ = study.parse(["settings=single_1", "out=/tmp/x"])
     cfg = C.parse(study.program_args(opts, sl["crssm-single_1"], []))
     assert cfg.setting == ("single_1",) and cfg.run_dir == "/tmp/x/crssm-single_1"
@@ -67,6 +73,7 @@ def test_a_slice_restricts_each_program_to_the_settings_and_names_it_so():
         (["model.detr=3"], "did you mean 'model.deter'"),
         (["settings=single_2"], "not in this block's settings"),
         (["settings=experts"], "not in this block's settings"),  # Walker's only
+        (["programs=cRSSM"], "not in this block's programs"),
     ],
 )
 def test_bad_study_arguments_are_refused(argv, needle):
