@@ -2,8 +2,11 @@
 # A Table-1 block on a GPU host without network access, over one or more chained calls on
 # the same machine: install the carried wheels (bash bench/wheels.sh; carry .whl), start the
 # block in the background unless it is running or done, wait until this script has run
-# <secs>, then bring back the block's small files (no checkpoints) as $OUT/study.tgz.
-# A later call on the same warm machine finds the run going on, or resumes it.
+# <secs>, then bring back the block's small files (configs, eval and metrics jsonl, logs,
+# reports; no checkpoints or agent files) as $OUT/study.tgz. A later call on the same warm
+# machine finds the run going on, or resumes it. Without rliable on the host the block
+# trains and evaluates without its report: run `python eval.py report <program dirs>
+# expert=max out=...` on the unpacked folders.
 # usage: bash bench/gpu_study.sh <commit> <secs> [study.py args ...]
 set -uo pipefail
 export GIT_COMMIT="$1" secs="$2"; shift 2
@@ -23,4 +26,7 @@ while kill -0 "$(cat $out.pid)" 2>/dev/null && [ $SECONDS -lt "$secs" ]; do slee
 [ -f $out/done ] && echo "block done" || echo "block still running"
 nvidia-smi --query-gpu=memory.used --format=csv,noheader
 grep -E "^\[study\]|error|Error" $out/study.log | tail -20
-tar czf "$OUT/study.tgz" --exclude=checkpoint.msgpack --exclude=tb -C /tmp study
+cd /tmp && find study -path '*/tb' -prune -o -type f \( -name '*.json' -o -name '*.jsonl' \
+  -o -name '*.log' -o -name '*.md' -o -name '*.csv' -o -name '*.png' \) -print |
+  tar czf "$OUT/study.tgz" -T -
+ls -la "$OUT/study.tgz"
