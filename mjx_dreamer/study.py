@@ -225,9 +225,8 @@ def run(opts: dict, overrides: list[str]) -> dict:
     try:  # an offline GPU host may lack the report's libraries (rliable, matplotlib)
         from mjx_dreamer import report
     except ImportError as e:
-        print(
-            f"[study] no report here ({e}); run: python eval.py report {' '.join(dirs)}"
-        )
+        cmd = f"python eval.py report {' '.join(dirs)} expert={b.expert} out={rep}"
+        print(f"[study] no report here ({e}); where it can run: {cmd}")
         return log
     if report.main([*dirs, f"expert={b.expert}", f"out={rep}"]) != 0:
         raise ValueError(f"the report refused the runs in {out} (its error is above)")
