@@ -163,3 +163,30 @@ def test_whole_debug_block_trains_evaluates_reports_and_resumes(tmp_path):
     again = run_cli("study.py", *args, timeout=600)  # resumes: nothing to train
     assert again.returncode == 0 and again.stdout.count("evaluated already") == 3
     assert os.path.getmtime(out / "crssm" / "eval.jsonl") == before
+
+
+@pytest.mark.slow
+def test_slices_of_a_block_accumulate_into_one_report(tmp_path):
+    out = tmp_path / "block"
+    common = ["seeds=1", "episodes=2", "model=debug", "steps=900", f"out={out}"]
+    first = run_cli("study.py", *common, "settings=single_1", "programs=crssm")
+    assert first.returncode == 0, first.stderr[-2000:]
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == [
+        "crssm-single_1",
+        "report",
+    ]
+    second = run_cli("study.py", *common, "settings=default", timeout=600)
+    assert second.returncode == 0, second.stderr[-2000:]
+    rows = lambda p: [json.loads(x) for x in open(out / p / "eval.jsonl")]
+    # the random baselines come once, with the first program evaluated in the block
+    assert any(r["mode"] == "random" for r in rows("crssm-single_1"))
+    assert not any(r["mode"] == "random" for r in rows("hidden-default"))
+    assert {(r["mode"], r["setting"]) for r in rows("hidden-default")} == {
+        ("default", "default")
+    }
+    # the second command's report covers both slices
+    table = (out / "report" / "table.md").read_text()
+    assert "| single_1 | cRSSM |" in table or "| single_1 | crssm |" in table
+    assert "| single_1 | default |" in table
+    log = json.load(open(out / "study.json"))
+    assert set(log["programs"]) == {"crssm-single_1", "hidden-default"}
