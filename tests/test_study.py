@@ -186,7 +186,7 @@ def test_slices_of_a_block_accumulate_into_one_report(tmp_path):
     }
     # the second command's report covers both slices
     table = (out / "report" / "table.md").read_text()
-    assert "| single_1 | cRSSM |" in table or "| single_1 | crssm |" in table
+    assert "| single_1 | crssm |" in table
     assert "| single_1 | default |" in table
     log = json.load(open(out / "study.json"))
     assert set(log["programs"]) == {"crssm-single_1", "hidden-default"}
