@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import gzip
 import json
 import os
 import sys
@@ -33,10 +34,12 @@ HELP = """report keys (default):
   drop_seed=none       none | <run index>: drop that run from 10-run aggregate blocks
   policy=sampled       sampled | deterministic: which evaluation rows are scored
   expert=measured      measured (trained expert runs) | max (the env's maximum return)
-Inputs: eval.jsonl files, or directories searched for eval*.jsonl (a run directory
+Inputs: eval.jsonl files, or directories searched for eval*.jsonl[.gz] (a run directory
 without one is refused: evaluate it first). Random baseline at an expert context: the
 uniform random policy's mean return per seed (seeds 0,42,1337,13,71, every distinct
 row's episodes pooled), max over seeds, whichever runs are given."""
+# Eval rows as evaluation writes them, or gzipped as results/ keeps them.
+JSONL = (".jsonl", ".jsonl.gz")
 EXPERT_MODES = ("measured", "max")  # trained experts, or the env's maximum return
 # The paper's Table 1: per row CP-feat, CP-pix, W-feat, W-pix x (I, E, I+E).
 _PAPER = """
@@ -66,7 +69,7 @@ class ReportError(ValueError):
 
 
 def load_rows(paths: list[str]) -> tuple[list[dict], list[str]]:
-    """Rows of eval*.jsonl files or run dirs (searched recursively), and the files read.
+    """Rows of eval*.jsonl(.gz) files or run dirs (searched recursively), and the files read.
 
     Every row is tagged with its file (``_file``). Refuses missing paths, unreadable
     rows and run directories (those with a config.json) without an eval*.jsonl.
@@ -81,7 +84,7 @@ def load_rows(paths: list[str]) -> tuple[list[dict], list[str]]:
         found, before = [], len(bare)
         for root, _, names in sorted(os.walk(p)):
             evals = [n for n in sorted(names) if n.startswith("eval")]
-            evals = [os.path.join(root, n) for n in evals if n.endswith(".jsonl")]
+            evals = [os.path.join(root, n) for n in evals if n.endswith(JSONL)]
             if "config.json" in names and not evals:
                 bare.append(root)
             found += evals
@@ -94,7 +97,9 @@ def load_rows(paths: list[str]) -> tuple[list[dict], list[str]]:
         )
     rows = []
     for f in files:
-        with open(f) as fh:
+        # results/ keeps eval rows gzipped: a report rebuilds from them as they are.
+        opener = gzip.open if f.endswith(".gz") else open
+        with opener(f, "rt") as fh:
             for i, ln in enumerate(fh, 1):
                 if not ln.strip():
                     continue

@@ -1,7 +1,9 @@
 """build_report on synthetic eval.jsonl files (numpy only, a few seconds)."""
 
+import gzip
 import json
 import os
+import shutil
 
 import numpy as np
 import pandas as pd
@@ -419,3 +421,20 @@ def test_plots_label_the_shading_title_the_aggregate_and_keep_legends_off_data(
     iqm_ax = fig.axes[labels.index("expert-normalised IQM")]
     xs = {ln.get_xdata()[0] for ln in iqm_ax.get_lines()}
     assert {0.0, 1.0} <= xs
+
+
+def test_gzipped_eval_rows_give_the_same_rows(tmp_path):
+    """results/ keeps eval.jsonl gzipped: load_rows reads it as the plain file."""
+    plain = tmp_path / "plain"
+    write_runs(str(plain), obs=("features",), seeds=(0,), methods=("crssm",))
+    zipped = tmp_path / "zipped"
+    shutil.copytree(plain, zipped)
+    for f in zipped.rglob("eval.jsonl"):
+        with open(f, "rb") as src, gzip.open(str(f) + ".gz", "wb") as dst:
+            shutil.copyfileobj(src, dst)
+        f.unlink()
+    a, fa = report.load_rows([str(plain)])
+    b, fb = report.load_rows([str(zipped)])
+    assert len(fa) == len(fb) > 0 and all(f.endswith(".jsonl.gz") for f in fb)
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "_file"} for r in rows]
+    assert strip(a) == strip(b) and len(a) > 0
