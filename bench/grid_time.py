@@ -3,7 +3,7 @@
     python -m bench.grid_time --measured bench/results/train-paper-gpu-2026-12-15.json
 
 Counts one paper-config update's FLOPs (XLA cost analysis on the CPU backend, which
-multiplies scan bodies by their trip counts) for CartPole / Walker x features / pixels,
+counts a scan body once: an undercount, docs/benchmarks.md) for CartPole / Walker x features / pixels,
 multiplies by the grid's updates (the paper's grid: 10 configs x 10 seeds per task and
 modality, 21 x 5 featurized experts per task; train ratio 512 on 16 x 64 windows, so
 0.5 updates per env step) and divides by (a) the measured updates/s of the largest

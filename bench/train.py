@@ -33,9 +33,10 @@ PEAK_TFLOPS = {"H100": (989.0, 495.0, 67.0), "H200": (989.0, 495.0, 67.0)}
 
 def update_flops(program, runner, cfg) -> float | None:
     """XLA's FLOP count of one agent update (batch B x T); `runner` may be abstract."""
-    # Only shapes are needed. Counted on the CPU backend: its cost analysis multiplies
-    # scan bodies by their trip counts, while the GPU one counted the paper update as
-    # 87.6 GFLOP instead of 394 (about 400 by hand), i.e. the scanned steps once.
+    # Only shapes are needed. Counted on the CPU backend, whose cost analysis counts a
+    # scan body once (not per step): an undercount (docs/benchmarks.md, FLOP counts;
+    # `bench/xla_profile.py --flops` multiplies bodies by their trip counts). The GPU
+    # backend's analysis undercounts further (87.6 GFLOP for the paper update).
     one = lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype)
     state, replay = jax.tree.map(one, runner.agent), jax.tree.map(one, runner.replay)
     key = jax.eval_shape(lambda: jax.random.PRNGKey(0))
