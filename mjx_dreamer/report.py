@@ -84,7 +84,9 @@ def load_rows(paths: list[str]) -> tuple[list[dict], list[str]]:
         found, before = [], len(bare)
         for root, _, names in sorted(os.walk(p)):
             evals = [n for n in sorted(names) if n.startswith("eval")]
-            evals = [os.path.join(root, n) for n in evals if n.endswith(JSONL)]
+            # A gzipped copy beside its plain file would count every row twice.
+            evals = [n for n in evals if n.endswith(JSONL) and n[:-3] not in names]
+            evals = [os.path.join(root, n) for n in evals]
             if "config.json" in names and not evals:
                 bare.append(root)
             found += evals
