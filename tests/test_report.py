@@ -440,6 +440,8 @@ def test_gzipped_eval_rows_give_the_same_rows(tmp_path):
     assert strip(a) == strip(b) and len(a) > 0
     # Both forms in one folder: the rows are read once, from the plain file.
     for f in plain.rglob("eval.jsonl"):
-        shutil.copy(next(zipped.rglob("eval.jsonl.gz")), str(f) + ".gz")
+        shutil.copy(
+            zipped / f.relative_to(plain).with_suffix(".jsonl.gz"), str(f) + ".gz"
+        )
     c, fc = report.load_rows([str(plain)])
     assert fc == fa and strip(c) == strip(a)
