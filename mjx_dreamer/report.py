@@ -63,6 +63,41 @@ PAPER = {
     for j, v in enumerate(vals)
 }
 
+# The paper's appendix table: Walker after 100k env steps, per row features, pixels x
+# (I, E, I+E). Walker runs of at most WALKER_SHORT steps (the study's Walker block runs
+# 100k) are compared with it, longer ones with Table 1 (500k).
+_PAPER_WALKER_100K = """
+single_0 default .737 .551 - .549 .376 -
+single_0 hidden .682 .547 - .697 .489 -
+single_0 concat .864 .684 - .656 .520 -
+single_0 crssm .779 .661 - .565 .450 -
+single_1 default .824 .406 - .634 .305 -
+single_1 hidden .833 .437 - .674 .376 -
+single_1 concat .741 .402 - .732 .409 -
+single_1 crssm .947 .456 - .819 .391 -
+dual default .749 .411 .537 .574 .326 .372
+dual hidden .722 .401 .521 .649 .396 .469
+dual concat .652 .357 .470 .658 .406 .494
+dual crssm .884 .447 .632 .606 .333 .423
+"""
+PAPER_WALKER_100K = {
+    ("walker", OBS[j // 3], s, m, sc.REGIONS[j % 3]): (None if v == "-" else float(v))
+    for s, m, *vals in (ln.split() for ln in _PAPER_WALKER_100K.strip().splitlines())
+    for j, v in enumerate(vals)
+}
+WALKER_SHORT = 300_000
+
+
+def paper_reference(comps: dict) -> tuple[dict, str]:
+    """The paper's cells matching the runs' Walker budget, and the table's title."""
+    steps = [st for k, c in comps.items() if k[0] == "walker" for st in c.steps]
+    if steps and max(steps) <= WALKER_SHORT:
+        title = (
+            "paper: 10 seeds, CartPole 50k steps / Walker 100k steps, appendix table"
+        )
+        return PAPER | PAPER_WALKER_100K, title
+    return PAPER, "paper: 10 seeds, CartPole 50k / Walker 500k steps"
+
 
 class ReportError(ValueError):
     """Input the report cannot score (printed as one line, exit status 2)."""
@@ -362,8 +397,10 @@ def _write_tables(out_dir: str, out: dict, comps: dict) -> None:
     def per_poi(e, o, s, m, r):
         return _ci(poi.get((e, o, s, r, m)), "poi")
 
+    ref, ref_title = paper_reference(comps)
+
     def paper(*k):
-        return "n/a" if PAPER[k] is None else f"{PAPER[k]:.3f}"
+        return "n/a" if ref[k] is None else f"{ref[k]:.3f}"
 
     csv = [{"setting": s, "method": m} for s in sc.COMPARISONS for m in methods]
     for rec in csv:
@@ -391,7 +428,7 @@ def _write_tables(out_dir: str, out: dict, comps: dict) -> None:
         "",
         *_md_table(head, layout(methods, ours)),
         "",
-        "## Table 1 (paper: 10 seeds, CartPole 50k / Walker 500k steps)",
+        f"## Table 1 ({ref_title})",
         "",
         *_md_table(head, layout(methods, paper)),
         "",

@@ -1,5 +1,6 @@
 """build_report on synthetic eval.jsonl files (numpy only, a few seconds)."""
 
+import collections
 import gzip
 import json
 import os
@@ -445,3 +446,17 @@ def test_gzipped_eval_rows_give_the_same_rows(tmp_path):
         )
     c, fc = report.load_rows([str(plain)])
     assert fc == fa and strip(c) == strip(a)
+
+
+def test_walker_cells_are_compared_with_the_paper_at_the_same_budget():
+    """Walker at 100k steps (the study's block) against the appendix table, 500k: Table 1."""
+    runs = collections.namedtuple("runs", "steps")
+    key = ("walker", "features", "dual", "crssm", "E")
+    short, short_title = report.paper_reference({key[:4]: runs([100_276])})
+    long, long_title = report.paper_reference({key[:4]: runs([500_276])})
+    assert short[key] == 0.447 and long[key] == 0.677
+    assert short[("walker", "pixels", "single_1", "concat", "I")] == 0.732
+    assert "100k" in short_title and "500k" in long_title
+    cart = ("cartpole", "features", "dual", "crssm", "E")
+    assert short[cart] == long[cart] == 0.997
+    assert report.paper_reference({cart[:4]: runs([50_276])})[0] is report.PAPER
