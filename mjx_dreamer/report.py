@@ -57,11 +57,18 @@ dual concat 1 .970 1 1 .257 .779 .972 .727 .830 .965 .724 .823
 dual crssm 1 .997 1 1 .334 .826 .982 .677 .820 .988 .691 .843
 """
 _COLS = [(e, o) for e in ENVS for o in OBS]
-PAPER = {
-    (*_COLS[j // 3], s, m, sc.REGIONS[j % 3]): (None if v == "-" else float(v))
-    for s, m, *vals in (ln.split() for ln in _PAPER.strip().splitlines())
-    for j, v in enumerate(vals)
-}
+
+
+def _paper_cells(text: str, cols: list[tuple[str, str]]) -> dict:
+    """{(env, obs, setting, method, region): IQM, None for '-'} of a paper table's rows."""
+    return {
+        (*cols[j // 3], s, m, sc.REGIONS[j % 3]): (None if v == "-" else float(v))
+        for s, m, *vals in (ln.split() for ln in text.strip().splitlines())
+        for j, v in enumerate(vals)
+    }
+
+
+PAPER = _paper_cells(_PAPER, _COLS)
 
 # The paper's appendix table: Walker after 100k env steps, per row features, pixels x
 # (I, E, I+E). Walker runs of at most WALKER_SHORT steps (the study's Walker block runs
@@ -80,11 +87,7 @@ dual hidden .722 .401 .521 .649 .396 .469
 dual concat .652 .357 .470 .658 .406 .494
 dual crssm .884 .447 .632 .606 .333 .423
 """
-PAPER_WALKER_100K = {
-    ("walker", OBS[j // 3], s, m, sc.REGIONS[j % 3]): (None if v == "-" else float(v))
-    for s, m, *vals in (ln.split() for ln in _PAPER_WALKER_100K.strip().splitlines())
-    for j, v in enumerate(vals)
-}
+PAPER_WALKER_100K = _paper_cells(_PAPER_WALKER_100K, [("walker", o) for o in OBS])
 WALKER_SHORT = 300_000
 
 
