@@ -45,7 +45,7 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    from mjx_dreamer.hostmem import use_huge_pages
+    from mjx_dreamer.hostmem import use_fast_malloc
 
-    use_huge_pages()  # re-exec once with huge pages for XLA's CPU buffers
+    use_fast_malloc()  # re-exec once with a caching malloc for XLA's CPU buffers
     sys.exit(main(sys.argv[1:]))

@@ -3,6 +3,7 @@
     bash bench/peer_setup.sh                      # once: the peer's own venv
     python bench/peer.py --pairs 5 --steps 3      # A/B/A/B, writes bench/results/peer-*.json
     python bench/peer.py --variant noynn:xla=--xla_cpu_experimental_ynn_fusion_type= ...
+    python bench/peer.py --chunk 4 ...            # ours: 4 updates per XLA call
 
 Two long-lived worker processes are started and compiled once: the peer's train step
 (bench/peer_step.py in the peer venv) and ours (this file with --worker, `env=walker
@@ -13,9 +14,9 @@ measured in one run are compared. Both get a batch of 16 x 64 windows of random
 inputs of the same shapes (24 vector inputs, 6 actions; ours also gets 2 context
 inputs), float32, on the CPU.
 
-Our workers re-exec with transparent huge pages as the CLI does (mjx_dreamer/hostmem.py;
-env=GLIBC_TUNABLES=glibc.malloc.hugetlb=0 times one without); the peer runs as published,
-and --peer-huge adds a second peer worker with the same tunable.
+Our workers re-exec with the caching allocator the CLI gets (mjx_dreamer/hostmem.py;
+env=MJX_DREAMER_MALLOC=glibc or =system times one without); the peer runs as published,
+and --peer-malloc adds a second peer worker with the same allocator.
 
 --variant NAME:xla=FLAGS:env=K=V,...:OVERRIDES adds another of our workers (extra XLA
 flags, environment variables, config overrides), alternated in each pair as well;
@@ -49,8 +50,12 @@ def say(out, obj: dict) -> None:
     out.flush()
 
 
-def ours_worker(batch: int, length: int, overrides: list[str]) -> None:
-    """Our side of the protocol of bench/peer_step.py (steps N / profile DIR / quit)."""
+def ours_worker(batch: int, length: int, chunk: int, overrides: list[str]) -> None:
+    """Our side of the protocol of bench/peer_step.py (steps N / profile DIR / quit).
+
+    chunk 0: one update per XLA call; chunk K: K updates in one jitted scan per call,
+    as the training program runs them (mjx_dreamer/train_loop.py), timed per update.
+    """
     out, sys.stdout = sys.stdout, sys.stderr
     from mjx_dreamer.sharding import use_host_devices
 
@@ -91,7 +96,18 @@ def ours_worker(batch: int, length: int, overrides: list[str]) -> None:
     batch_ = jax.device_put(batch_)
     init = over_agents(agent.init, None)
     state = init(jax.random.split(jax.random.PRNGKey(0), G))
-    update = over_agents(agent.update, None, donate=True)
+    if chunk:
+
+        def updates(state, batch, key):  # K updates on the batch, one per key
+            def body(state, k):
+                return agent.update(state, batch, k)[0], None
+
+            state, _ = jax.lax.scan(body, state, jax.random.split(key, chunk))
+            return state, {}
+
+        update = over_agents(updates, None, donate=True)
+    else:
+        update = over_agents(agent.update, None, donate=True)
     keys = jax.random.split(jax.random.PRNGKey(1), G)
 
     def step() -> tuple[float, dict]:
@@ -102,10 +118,11 @@ def ours_worker(batch: int, length: int, overrides: list[str]) -> None:
         jax.block_until_ready((state, metrics))
         dt, r1 = time.perf_counter() - t, resource.getrusage(resource.RUSAGE_SELF)
         keys = jax.vmap(lambda k: jax.random.split(k)[0])(keys)
-        return dt, {
-            "minor_faults": r1.ru_minflt - r0.ru_minflt,
-            "sys_s": r1.ru_stime - r0.ru_stime,
-            "user_s": r1.ru_utime - r0.ru_utime,
+        n = max(1, chunk)  # per update
+        return dt / n, {
+            "minor_faults": (r1.ru_minflt - r0.ru_minflt) / n,
+            "sys_s": (r1.ru_stime - r0.ru_stime) / n,
+            "user_s": (r1.ru_utime - r0.ru_utime) / n,
         }
 
     step()
@@ -126,6 +143,7 @@ def ours_worker(batch: int, length: int, overrides: list[str]) -> None:
             "versions": {"jax": jax.__version__},
             "xla_flags": os.environ.get("XLA_FLAGS", ""),
             "overrides": overrides,
+            "updates_per_call": max(1, chunk),
             "dtype": str(jnp.float32.dtype),
         },
     )
@@ -175,8 +193,9 @@ class Worker:
             self.proc.wait(timeout=60)
 
 
-def parse_variant(spec: str) -> tuple[str, str, dict, list[str]]:
-    """NAME[:xla=FLAGS][:env=K=V,K=V][:OVERRIDE ...] -> (name, xla, env, overrides)."""
+def parse_variant(spec: str, chunk: int = 0) -> tuple[str, str, dict, list[str], int]:
+    """NAME[:xla=FLAGS][:env=K=V,K=V][:chunk=K][:OVERRIDE ...] -> (name, xla, env,
+    overrides, chunk); chunk defaults to the command line's --chunk."""
     name, *parts = spec.split(":")
     xla, env, overrides = "", {}, []
     for p in parts:
@@ -184,9 +203,11 @@ def parse_variant(spec: str) -> tuple[str, str, dict, list[str]]:
             xla = p[4:]
         elif p.startswith("env="):
             env.update(kv.split("=", 1) for kv in p[4:].split(",") if kv)
+        elif p.startswith("chunk="):
+            chunk = int(p[6:])
         elif p:
             overrides += p.split()
-    return name, xla, env, overrides
+    return name, xla, env, overrides, chunk
 
 
 def machine() -> dict:
@@ -213,9 +234,17 @@ def main() -> None:
     ap.add_argument("--length", type=int, default=64)
     ap.add_argument("--variant", action="append", default=[])
     ap.add_argument(
-        "--peer-huge",
+        "--chunk",
+        type=int,
+        default=0,
+        help="our workers run K updates per XLA call (a jitted scan, as the training "
+        "program does) and report the time per update; a variant's chunk=K overrides",
+    )
+    ap.add_argument(
+        "--peer-malloc",
         action="store_true",
-        help="also time the peer with glibc.malloc.hugetlb=1 (mjx_dreamer/hostmem.py)",
+        help="also time the peer with the allocator our workers get "
+        "(mjx_dreamer/hostmem.py: mimalloc, else glibc's huge-page tunable)",
     )
     ap.add_argument("--profile", default="", help="folder for jax.profiler traces")
     ap.add_argument("--out", default=os.path.join(ROOT, "bench", "results"))
@@ -228,10 +257,10 @@ def main() -> None:
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args()
     if args.worker:
-        from mjx_dreamer.hostmem import use_huge_pages
+        from mjx_dreamer.hostmem import use_fast_malloc
 
-        use_huge_pages()  # as the CLI (GLIBC_TUNABLES=glibc.malloc.hugetlb=0: without)
-        return ours_worker(args.batch, args.length, args.overrides)
+        use_fast_malloc()  # as the CLI (MJX_DREAMER_MALLOC=glibc / system: without)
+        return ours_worker(args.batch, args.length, args.chunk, args.overrides)
     peer_py = os.path.join(PEER_VENV, "bin", "python")
     if not os.path.exists(peer_py):
         print(
@@ -243,8 +272,8 @@ def main() -> None:
 
     try:
         C.parse(["env=walker", "model=small", *args.overrides])
-        variants = [("ours", "", {}, args.overrides)] + [
-            parse_variant(v) for v in args.variant
+        variants = [("ours", "", {}, args.overrides, args.chunk)] + [
+            parse_variant(v, args.chunk) for v in args.variant
         ]
         for v in variants[1:]:
             C.parse(["env=walker", "model=small", *args.overrides, *v[3]])
@@ -257,18 +286,24 @@ def main() -> None:
 
     logs = args.logs
     os.makedirs(logs, exist_ok=True)
-    # The peer runs as published: no XLA flags and no malloc tunables of ours.
-    drop = ("XLA_FLAGS", "GLIBC_TUNABLES")
-    base_env = {k: v for k, v in os.environ.items() if k not in drop}
+    # The peer runs as published: no XLA flags and no malloc settings of ours.
+    drop = ("XLA_FLAGS", "GLIBC_TUNABLES", "LD_PRELOAD", hostmem.CHOICE)
+    base_env = {
+        k: v
+        for k, v in os.environ.items()
+        if k not in drop and not k.startswith("MIMALLOC_")
+    }
     size = [str(args.batch), str(args.length)]
     peer_cmd = [peer_py, os.path.join(ROOT, "bench", "peer_step.py"), *size]
     specs = [("peer", peer_cmd, {**base_env, "PYTHONPATH": ""})]
-    if args.peer_huge:  # the peer with the huge-page tunable our entry points set
-        huge = {"GLIBC_TUNABLES": f"{hostmem.TUNABLE}=1", "PYTHONPATH": ""}
-        specs.append(("peer-huge", peer_cmd, {**base_env, **huge}))
-    for name, xla, env, overrides in variants:
+    if args.peer_malloc:  # the peer with the allocator our entry points set
+        lib = hostmem.mimalloc_library()
+        glibc, mode = hostmem.glibc_version(), hostmem.thp_mode()
+        env = hostmem.malloc_env(base_env, lib, glibc, mode)
+        specs.append(("peer-malloc", peer_cmd, {**(env or base_env), "PYTHONPATH": ""}))
+    for name, xla, env, overrides, chunk in variants:
         cmd = [sys.executable, os.path.abspath(__file__), "--worker"]
-        cmd += ["--batch", size[0], "--length", size[1]]
+        cmd += ["--batch", size[0], "--length", size[1], "--chunk", str(chunk)]
         e = {**base_env, **env}
         if xla:
             e["XLA_FLAGS"] = xla
@@ -334,13 +369,14 @@ def main() -> None:
             "warm train-step time, official DreamerV3 1.5.0 (peer) vs ours, config small, "
             f"vector walker, batch {args.batch} x {args.length}, float32, CPU; each pair "
             f"times {args.steps} updates of each worker back to back (order alternating); "
-            "ratio = peer s / ours s (peer-huge: the peer with glibc.malloc.hugetlb=1)"
+            "ratio = peer s / ours s (peer-malloc: the peer with our allocator)"
         ),
         "workers": {
             w.name: {**ready[w.name], "argv": w.proc.args[1:]} for w in workers
         },
         "variants": {
-            n: {"xla": x, "env": e, "overrides": o} for n, x, e, o in variants
+            n: {"xla": x, "env": e, "overrides": o, "updates_per_call": max(1, k)}
+            for n, x, e, o, k in variants
         },
         "pairs": pairs,
         "summary": summary,

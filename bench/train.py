@@ -12,10 +12,10 @@ import dataclasses
 import os
 import time
 
-from mjx_dreamer.hostmem import use_huge_pages
+from mjx_dreamer.hostmem import use_fast_malloc
 from mjx_dreamer.sharding import use_host_devices
 
-use_huge_pages()  # as the CLI: huge pages for XLA's CPU buffers
+use_fast_malloc()  # as the CLI: a caching malloc for XLA's CPU buffers
 use_host_devices()  # before jax: on a CPU, one XLA device per core
 import jax  # noqa: E402
 import numpy as np  # noqa: E402

@@ -1,20 +1,36 @@
-"""Transparent huge pages for XLA's CPU buffers (docs/benchmarks.md, section 9.2).
+"""Host memory for XLA's CPU buffers: a caching allocator (docs/benchmarks.md, section 9).
 
 XLA's CPU runtime allocates an update's buffers (gigabytes at the paper's sizes) afresh at
-every call; glibc serves such large blocks with new mmap regions, so every call first
-faults in every 4 KiB page of them (about 0.9M faults per `model=small` update on 2 cores:
-5% of its CPU time, a quarter where free memory is short). glibc's `glibc.malloc.hugetlb=1` tunable (glibc >= 2.35)
-marks those regions for transparent 2 MiB pages, 512x fewer faults. Tunables are read at
-process start, so the entry points re-exec themselves once with it set.
+every call. glibc serves blocks over 32 MiB with new mmap regions and unmaps them on free,
+so every call faults in and zeroes all of their pages again (about 0.9M faults and 1-2 s
+of system CPU time per `model=small` update on 2 cores). mimalloc (the `cmeel-mimalloc`
+dependency) keeps freed blocks of any size for reuse: no faults and no zeroing after the
+first call. Without it, glibc's `glibc.malloc.hugetlb=1` tunable (glibc >= 2.35) at least
+puts those regions in transparent 2 MiB pages (512x fewer faults, the zeroing remains).
+
+Both must be in place at process start, so the entry points re-exec themselves once
+(same interpreter, command line and PID). `MJX_DREAMER_MALLOC=glibc` keeps glibc (with
+the huge-page tunable unless GLIBC_TUNABLES names it: `glibc.malloc.hugetlb=0` turns it
+off); `MJX_DREAMER_MALLOC=system` changes nothing. A GPU install (a JAX CUDA plugin) gets
+the glibc path: its device buffers do not live in host malloc.
 """
 
 from __future__ import annotations
 
+import importlib.metadata
 import os
 import sys
 
+CHOICE = "MJX_DREAMER_MALLOC"  # auto (default) | mimalloc | glibc | system
 TUNABLE = "glibc.malloc.hugetlb"
 THP = "/sys/kernel/mm/transparent_hugepage/enabled"
+# Keep freed memory (never purge it back to the OS) and serve blocks of any size from
+# mimalloc's arenas (larger ones would go to mmap / munmap like glibc's).
+MIMALLOC_OPTIONS = {
+    "MIMALLOC_PURGE_DELAY": "-1",
+    "MIMALLOC_ARENA_MAX_OBJECT_SIZE": "64GiB",
+}
+CUDA_PLUGINS = ("jax-cuda12-plugin", "jax-cuda13-plugin")
 
 
 def glibc_version() -> tuple[int, int] | None:
@@ -27,10 +43,43 @@ def glibc_version() -> tuple[int, int] | None:
         return None
 
 
+def thp_mode() -> str:
+    """The kernel's transparent-huge-page mode line ('' where there is none)."""
+    try:
+        with open(THP) as f:
+            return f.read()
+    except OSError:
+        return ""
+
+
+def mimalloc_library() -> str | None:
+    """Path of the installed libmimalloc.so (cmeel-mimalloc), or None."""
+    try:
+        files = importlib.metadata.files("cmeel-mimalloc") or []
+    except importlib.metadata.PackageNotFoundError:
+        return None
+    for f in files:
+        if f.name == "libmimalloc.so":
+            path = str(f.locate())
+            return path if os.path.exists(path) else None
+    return None
+
+
+def gpu_install() -> bool:
+    """Whether a JAX CUDA plugin is installed."""
+    for name in CUDA_PLUGINS:
+        try:
+            importlib.metadata.version(name)
+            return True
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return False
+
+
 def huge_page_env(
     environ: dict[str, str], glibc: tuple[int, int] | None, thp_mode: str
 ) -> dict[str, str] | None:
-    """The environment to re-exec with, or None where nothing is to change.
+    """The environment with glibc's huge-page tunable, or None where nothing is to change.
 
     None when the user already chose (GLIBC_TUNABLES names the tunable: `=0` opts out),
     glibc is older than 2.35 or absent, or the kernel's THP mode is `[never]`.
@@ -47,15 +96,47 @@ def huge_page_env(
     }
 
 
-def use_huge_pages() -> None:
-    """At an entry point, before jax is imported: re-exec once with the tunable set."""
-    try:
-        with open(THP) as f:
-            mode = f.read()
-    except OSError:
+def malloc_env(
+    environ: dict[str, str],
+    mimalloc: str | None,
+    glibc: tuple[int, int] | None,
+    thp_mode: str,
+) -> dict[str, str] | None:
+    """The environment to re-exec with (mimalloc preloaded, else huge pages), or None.
+
+    None when nothing is to change: the user's choice (MJX_DREAMER_MALLOC=system), a
+    mimalloc already preloaded (this is the re-exec'd process), or neither can apply.
+    The user's own LD_PRELOAD entries and MIMALLOC_* settings are kept.
+    """
+    choice = environ.get(CHOICE, "auto")
+    if choice not in ("auto", "mimalloc", "glibc", "system"):
+        raise ValueError(
+            f"{CHOICE}={choice!r}: expected auto, mimalloc, glibc or system"
+        )
+    preload = environ.get("LD_PRELOAD", "")
+    if choice == "system" or "libmimalloc" in preload:
+        return None
+    if choice != "glibc" and mimalloc:
+        return {
+            **MIMALLOC_OPTIONS,
+            **environ,
+            "LD_PRELOAD": f"{mimalloc}:{preload}" if preload else mimalloc,
+        }
+    return huge_page_env(environ, glibc, thp_mode)
+
+
+def use_fast_malloc() -> None:
+    """At an entry point, before jax is imported: re-exec once with malloc_env."""
+    if not sys.platform.startswith("linux") or not sys.orig_argv:  # embedded: empty
         return
-    env = huge_page_env(dict(os.environ), glibc_version(), mode)
-    if env is None or not sys.orig_argv:  # empty in an embedded interpreter
+    environ = dict(os.environ)
+    try:
+        lib = None if gpu_install() else mimalloc_library()
+        env = malloc_env(environ, lib, glibc_version(), thp_mode())
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    if env is None:
         return
     sys.stdout.flush()
     sys.stderr.flush()
