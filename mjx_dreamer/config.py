@@ -81,6 +81,9 @@ class ModelConfig:
     # Steps per iteration of the observe / imagine scans: fewer, longer loop bodies
     # cut per-iteration launch and sync costs on a GPU; same math, longer compile.
     scan_unroll: int = 1
+    # The one-hot latent's share of a first layer as row gathers, not a matmul (same
+    # math; faster on a CPU): auto = on a CPU in float32.
+    onehot_gather: Literal["auto", "on", "off"] = "auto"
     counterfactual_fraction: float = (
         0.0  # crssm: imagination starts in sampled contexts
     )

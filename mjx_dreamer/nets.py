@@ -7,6 +7,7 @@ norm; output layers are affine with a uniform ``outscale`` init (docs/method.md 
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -74,18 +75,108 @@ def layer_norm_apply(params: Any, x: Array) -> Array:
     return ln.apply({"params": params}, x.astype(jnp.float32))
 
 
-class DenseLN(nn.Module):
-    """One hidden layer: x W (no bias) -> LayerNorm -> SiLU."""
+# (offset, groups G, classes K): input columns offset .. offset + G K of a layer are the
+# flat one-hot latent z [G, K] (every group one-hot or all zero), as in [h; z; c].
+OneHotBlock = tuple[int, int, int]
+
+
+def _dense(x: Array, kernel: Array, dtype: Any) -> Array:
+    """x [..., F] @ kernel [F, U] in dtype, as flax's Dense without a bias."""
+    return jnp.dot(x.astype(dtype), kernel.astype(dtype))
+
+
+def _onehot_forward(x: Array, kernel: Array, block: OneHotBlock, dtype: Any) -> Array:
+    """x @ kernel with the one-hot block's product as G row gathers instead of a matmul.
+
+    z W_z of one-hot z is the sum of one kernel row per group: G row reads instead of a
+    G K-deep product (on a CPU 2-4x faster; docs/benchmarks.md, section 9). An all-zero
+    group reads an appended zero row. Equal to the matmul up to the order of the sum.
+    """
+    off, groups, classes = block
+    end = off + groups * classes
+    z = x[..., off:end].reshape(x.shape[:-1] + (groups, classes))
+    # Exact for 0 / 1 entries: the class of a one-hot group, `classes` for a zero group.
+    cls = jnp.arange(classes, dtype=z.dtype)
+    row = (z * cls).sum(-1) + classes * (1.0 - z.sum(-1))
+    row = row.astype(jnp.int32) + (classes + 1) * jnp.arange(groups)
+    kz = kernel[off:end].astype(dtype).reshape(groups, classes, -1)
+    table = jnp.concatenate([kz, jnp.zeros_like(kz[:, :1])], 1)
+    table = table.reshape(groups * (classes + 1), -1)
+    y = _dense(x[..., :off], kernel[:off], dtype) if off else 0.0
+    for g in range(groups):
+        y = y + jnp.take(table, row[..., g], axis=0, mode="clip")
+    rest, kr = x[..., end:].astype(dtype), kernel[end:].astype(dtype)
+    if rest.shape[-1] > 8:
+        return y + jnp.dot(rest, kr)
+    for j in range(rest.shape[-1]):  # a few context / action inputs: multiply-adds
+        y = y + rest[..., j : j + 1] * kr[j]
+    return y
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3))
+def onehot_dense(x: Array, kernel: Array, block: OneHotBlock, dtype: Any) -> Array:
+    """x [..., F] @ kernel [F, U] -> [..., U] for x holding a one-hot block (see above).
+
+    The forward pass gathers; the backward pass is the matmul's own (the same dx and
+    dkernel as flax's Dense).
+    """
+    return _onehot_forward(x, kernel, block, dtype)
+
+
+def _onehot_fwd(x, kernel, block, dtype):
+    return _onehot_forward(x, kernel, block, dtype), (x, kernel)
+
+
+def _onehot_bwd(block, dtype, res, ct):
+    x, kernel = res
+    return jax.vjp(lambda x, k: _dense(x, k, dtype), x, kernel)[1](ct)
+
+
+onehot_dense.defvjp(_onehot_fwd, _onehot_bwd)
+
+
+def onehot_gather(setting: str, compute_dtype: str) -> bool:
+    """Whether first layers gather their one-hot rows (model.onehot_gather)."""
+    if setting == "auto":
+        return compute_dtype == "float32" and jax.default_backend() == "cpu"
+    return setting == "on"
+
+
+class OneHotDense(nn.Module):
+    """flax's Dense without bias (same parameter, same init) over an input with a
+    one-hot block, multiplied by onehot_dense."""
 
     units: int
+    block: OneHotBlock
     dtype: Any = jnp.float32
 
     @nn.compact
     def __call__(self, x: Array) -> Array:
-        x = nn.Dense(
-            self.units, use_bias=False, kernel_init=hidden_init(), dtype=self.dtype
-        )(x)
-        return jax.nn.silu(layer_norm(x))
+        shape = (x.shape[-1], self.units)
+        kernel = self.param("kernel", hidden_init(), shape, jnp.float32)
+        return onehot_dense(x, kernel, self.block, self.dtype)
+
+
+class DenseLN(nn.Module):
+    """One hidden layer: x W (no bias) -> LayerNorm -> SiLU.
+
+    With ``onehot``, x holds a one-hot block whose product is gathered (OneHotDense;
+    the parameter is the same "Dense_0/kernel").
+    """
+
+    units: int
+    dtype: Any = jnp.float32
+    onehot: OneHotBlock | None = None
+
+    @nn.compact
+    def __call__(self, x: Array) -> Array:
+        if self.onehot is None:
+            dense = nn.Dense(
+                self.units, use_bias=False, kernel_init=hidden_init(), dtype=self.dtype
+            )
+        else:
+            dense = OneHotDense(self.units, self.onehot, self.dtype, name="Dense_0")
+        return jax.nn.silu(layer_norm(dense(x)))
 
 
 class Linear(nn.Module):
@@ -107,16 +198,20 @@ class Linear(nn.Module):
 
 
 class MLP(nn.Module):
-    """``layers`` x DenseLN(``units``); the last hidden layer is the output (no head)."""
+    """``layers`` x DenseLN(``units``); the last hidden layer is the output (no head).
+
+    ``onehot``: the one-hot block of the input, for the first layer (DenseLN).
+    """
 
     layers: int
     units: int
     dtype: Any = jnp.float32
+    onehot: OneHotBlock | None = None
 
     @nn.compact
     def __call__(self, x: Array) -> Array:
-        for _ in range(self.layers):
-            x = DenseLN(self.units, self.dtype)(x)
+        for i in range(self.layers):
+            x = DenseLN(self.units, self.dtype, self.onehot if i == 0 else None)(x)
         return x
 
 
@@ -224,8 +319,9 @@ class Head(nn.Module):
     out: int
     outscale: float
     dtype: Any = jnp.float32
+    onehot: OneHotBlock | None = None  # of feat, for the first layer (DenseLN)
 
     @nn.compact
     def __call__(self, feat: Array) -> Array:
-        h = MLP(self.layers, self.units, self.dtype)(feat)
+        h = MLP(self.layers, self.units, self.dtype, self.onehot)(feat)
         return Linear(self.out, self.outscale, self.dtype)(h)

@@ -83,10 +83,13 @@ class RSSM(nn.Module):
     unimix: float
     mode: str
     dtype: Any = jnp.float32
+    onehot_gather: bool = False  # img_in's z rows gathered (nets.OneHotDense)
 
     def setup(self):
         d = self.dtype
-        self.img_in = DenseLN(self.hidden, d)
+        # dynamics_inputs: [flat z; a (; c)], the one-hot z first.
+        block = (0, self.stoch, self.classes) if self.onehot_gather else None
+        self.img_in = DenseLN(self.hidden, d, block)
         # One LN over all 3D gate outputs, no bias (DreamerV3's LN-GRU, not flax's GRU).
         self.gru = nn.Dense(
             3 * self.deter, use_bias=False, kernel_init=hidden_init(), dtype=d

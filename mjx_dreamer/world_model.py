@@ -23,6 +23,8 @@ from mjx_dreamer.nets import (
     Head,
     ImageDecoder,
     Linear,
+    OneHotBlock,
+    onehot_gather,
     symexp,
     symlog,
 )
@@ -67,6 +69,7 @@ class Decoder(nn.Module):
     units: int
     depth: int
     dtype: Any = jnp.float32
+    onehot: OneHotBlock | None = None  # of feat, for the vector trunk's first layer
 
     @nn.compact
     def __call__(self, feat: Array) -> dict[str, Array]:
@@ -74,7 +77,7 @@ class Decoder(nn.Module):
         if self.pixels:
             out["image"] = ImageDecoder(self.depth, dtype=self.dtype)(feat)
         if self.vec_keys:  # one shared trunk for all vector keys
-            h = MLP(self.layers, self.units, self.dtype)(feat)
+            h = MLP(self.layers, self.units, self.dtype, self.onehot)(feat)
             for key, size in self.vec_keys:
                 out[key] = Linear(size, 1.0, self.dtype, name=f"out_{key}")(h)
         return out
@@ -155,10 +158,15 @@ def make_world_model(
     scales |= dict(dyn=m.dyn_scale, rep=m.rep_scale)
 
     encoder = Encoder(m.enc_layers, m.enc_units, m.cnn_depth, dtype)
-    rssm = RSSM(m.deter, m.hidden, m.stoch, m.classes, m.unimix, mode, dtype)
-    decoder = Decoder(vec_keys, pixels, m.dec_layers, m.dec_units, m.cnn_depth, dtype)
-    reward_head = Head(m.head_layers, m.head_units, m.bins, 0.0, dtype)
-    cont_head = Head(m.head_layers, m.head_units, 1, 1.0, dtype)
+    gather = onehot_gather(m.onehot_gather, m.compute_dtype)
+    rssm = RSSM(m.deter, m.hidden, m.stoch, m.classes, m.unimix, mode, dtype, gather)
+    # head_features: [h; flat z (; c)], the one-hot z after the deter state.
+    block = (m.deter, m.stoch, m.classes) if gather else None
+    decoder = Decoder(
+        vec_keys, pixels, m.dec_layers, m.dec_units, m.cnn_depth, dtype, block
+    )
+    reward_head = Head(m.head_layers, m.head_units, m.bins, 0.0, dtype, block)
+    cont_head = Head(m.head_layers, m.head_units, 1, 1.0, dtype, block)
 
     def features(state: RSSMState, context: Array) -> Array:
         return head_features(state, context, mode)

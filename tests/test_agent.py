@@ -413,3 +413,48 @@ def test_posterior_from_embed_part_is_obs_out_of_concat():
     # The embedding's share matters (the test is not blind to a dropped e W_e).
     other = rssm.apply({"params": params}, post.deter, 0 * args[2], method=concat_form)
     assert np.abs(np.asarray(other - want)).max() > 1e-2
+
+
+def test_onehot_dense_gathers_what_the_matmul_computes():
+    # nets.OneHotDense: z W of a one-hot block as row gathers; same parameter (name,
+    # shape, init bits) as flax's Dense, same outputs and gradients.
+    from mjx_dreamer.nets import DenseLN
+
+    D, S, K, X, U = 6, 3, 4, 2, 5
+    ks = jax.random.split(jax.random.PRNGKey(0), 4)
+    z = jax.nn.one_hot(jax.random.randint(ks[0], (7, S), 0, K), K)
+    z = z.at[0, 1].set(0.0)  # an all-zero group (as the init's zero state)
+    x = jnp.concatenate(
+        [jax.random.normal(ks[1], (7, D)), z.reshape(7, -1), jnp.ones((7, X))], -1
+    )
+    dense, gather = DenseLN(U), DenseLN(U, onehot=(D, S, K))
+    p_dense, p_gather = dense.init(ks[2], x), gather.init(ks[2], x)
+    assert_trees_close(p_dense, p_gather, 0.0)
+    y_dense, y_gather = dense.apply(p_dense, x), gather.apply(p_dense, x)
+    np.testing.assert_allclose(y_gather, y_dense, rtol=1e-6, atol=1e-6)
+    # Not blind to z: another one-hot pattern gives another output.
+    other = x.at[:, D : D + S * K].set(jnp.roll(z, 1, -1).reshape(7, -1))
+    assert np.abs(np.asarray(gather.apply(p_dense, other) - y_dense)).max() > 1e-2
+
+    def loss(layer):
+        return lambda p, x: (layer.apply(p, x) * jnp.arange(U)).sum()
+
+    g_dense = jax.grad(loss(dense), (0, 1))(p_dense, x)
+    g_gather = jax.grad(loss(gather), (0, 1))(p_dense, x)
+    for a, b in zip(jax.tree.leaves(g_dense), jax.tree.leaves(g_gather), strict=True):
+        np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6)
+
+
+def test_onehot_gather_update_matches_the_matmul_update():
+    # model.onehot_gather (auto: on for these CPU tests) against the matmul everywhere.
+    cfg, agent, update, _ = build("crssm", "continuous")
+    off = parse(["model=debug", "mode=crssm", "model.onehot_gather=off"])
+    agent_off = make_agent(off, *SIZES["continuous"], False, False, C)
+    batch = random_batch(jax.random.PRNGKey(0), cfg, "continuous")
+    state = agent.init(jax.random.PRNGKey(1))
+    assert_trees_close(state, agent_off.init(jax.random.PRNGKey(1)), 0.0)
+    _, m_on = update(state, batch, jax.random.PRNGKey(2))
+    _, m_off = jax.jit(agent_off.update)(state, batch, jax.random.PRNGKey(2))
+    assert m_on.keys() == m_off.keys()
+    for k in m_on:
+        np.testing.assert_allclose(m_on[k], m_off[k], rtol=2e-4, atol=1e-5, err_msg=k)
