@@ -95,9 +95,10 @@ def _onehot_forward(x: Array, kernel: Array, block: OneHotBlock, dtype: Any) -> 
     off, groups, classes = block
     end = off + groups * classes
     z = x[..., off:end].reshape(x.shape[:-1] + (groups, classes))
-    # Exact for 0 / 1 entries: the class of a one-hot group, `classes` for a zero group.
+    # The class of a one-hot group, `classes` for a zero group. A straight-through
+    # sample's hot entry, sg(s) + p - sg(p), can be 1 -+ 1 ulp: round, not truncate.
     cls = jnp.arange(classes, dtype=z.dtype)
-    row = (z * cls).sum(-1) + classes * (1.0 - z.sum(-1))
+    row = jnp.round((z * cls).sum(-1) + classes * (1.0 - z.sum(-1)))
     row = row.astype(jnp.int32) + (classes + 1) * jnp.arange(groups)
     kz = kernel[off:end].astype(dtype).reshape(groups, classes, -1)
     table = jnp.concatenate([kz, jnp.zeros_like(kz[:, :1])], 1)

@@ -424,6 +424,13 @@ def test_onehot_dense_gathers_what_the_matmul_computes():
     ks = jax.random.split(jax.random.PRNGKey(0), 4)
     z = jax.nn.one_hot(jax.random.randint(ks[0], (7, S), 0, K), K)
     z = z.at[0, 1].set(0.0)  # an all-zero group (as the init's zero state)
+    # Straight-through hot entries can be 1 -+ 1 ulp (sg(s) + p - sg(p)).
+    z = (
+        z.at[1]
+        .multiply(jnp.nextafter(1.0, 2.0))
+        .at[2]
+        .multiply(jnp.nextafter(1.0, 0.0))
+    )
     x = jnp.concatenate(
         [jax.random.normal(ks[1], (7, D)), z.reshape(7, -1), jnp.ones((7, X))], -1
     )
