@@ -15,8 +15,8 @@ import jax.numpy as jnp
 
 from mjx_dreamer import dists
 from mjx_dreamer.config import Config
-from mjx_dreamer.nets import Head, onehot_gather
-from mjx_dreamer.rssm import RSSMState
+from mjx_dreamer.nets import Head
+from mjx_dreamer.rssm import RSSMState, features_onehot
 from mjx_dreamer.world_model import WorldModel
 
 Array = jax.Array
@@ -124,9 +124,7 @@ def make_behavior(
     gamma, lam, H = m.discount, m.lam, m.horizon
     # The actor's raw output: logits [..., A] or (mu, sigma) raw [..., 2A].
     raw = action_size if discrete else 2 * action_size
-    # feat = wm.features: [h; flat z (; c)], the one-hot z after the deter state.
-    gather = onehot_gather(m.onehot_gather, m.compute_dtype)
-    block = (m.deter, m.stoch, m.classes) if gather else None
+    block = features_onehot(m)  # of feat = wm.features, for the first layers
     actor = Head(m.head_layers, m.head_units, raw, 1.0, dtype, block)
     critic = Head(m.head_layers, m.head_units, m.bins, 0.0, dtype, block)
     dummy = jnp.zeros((1, feat_dim))

@@ -14,7 +14,16 @@ import jax
 import jax.numpy as jnp
 
 from mjx_dreamer import dists
-from mjx_dreamer.nets import LN_EPS, DenseLN, Linear, hidden_init, layer_norm_apply
+from mjx_dreamer.config import ModelConfig
+from mjx_dreamer.nets import (
+    LN_EPS,
+    DenseLN,
+    Linear,
+    OneHotBlock,
+    hidden_init,
+    layer_norm_apply,
+    onehot_gather,
+)
 
 Array = jax.Array
 sg = jax.lax.stop_gradient
@@ -49,6 +58,13 @@ def dynamics_inputs(stoch: Array, action: Array, context: Array, mode: str) -> A
     if mode == "crssm":
         parts.append(context)
     return jnp.concatenate(parts, -1)
+
+
+def features_onehot(m: ModelConfig) -> OneHotBlock | None:
+    """head_features' one-hot z block (after h) where first layers gather it, else None."""
+    if not onehot_gather(m.onehot_gather, m.compute_dtype):
+        return None
+    return (m.deter, m.stoch, m.classes)
 
 
 def head_features(state: RSSMState, context: Array, mode: str) -> Array:

@@ -24,7 +24,6 @@ from mjx_dreamer.nets import (
     ImageDecoder,
     Linear,
     OneHotBlock,
-    onehot_gather,
     symexp,
     symlog,
 )
@@ -34,6 +33,7 @@ from mjx_dreamer.rssm import (
     RSSMState,
     decoder_targets,
     encoder_inputs,
+    features_onehot,
     head_features,
 )
 
@@ -158,10 +158,9 @@ def make_world_model(
     scales |= dict(dyn=m.dyn_scale, rep=m.rep_scale)
 
     encoder = Encoder(m.enc_layers, m.enc_units, m.cnn_depth, dtype)
-    gather = onehot_gather(m.onehot_gather, m.compute_dtype)
+    block = features_onehot(m)  # None: the matmul everywhere
+    gather = block is not None
     rssm = RSSM(m.deter, m.hidden, m.stoch, m.classes, m.unimix, mode, dtype, gather)
-    # head_features: [h; flat z (; c)], the one-hot z after the deter state.
-    block = (m.deter, m.stoch, m.classes) if gather else None
     decoder = Decoder(
         vec_keys, pixels, m.dec_layers, m.dec_units, m.cnn_depth, dtype, block
     )
