@@ -4,6 +4,7 @@
 # usage: bash bench/gpu_session.sh <commit> step [step ...]   (wheels: bash bench/wheels.sh, copied along in .whl/)
 #   steps: envs train trainbf16 profile trainw eval cartpole:<secs>
 #          ab:<suffix>:<override+override...>  (1 and 40 agents, 2 timed chunks, no FLOP count)
+#          abw:<suffix>:<override+...>  (the same on Walker, 1 then 40 agents, up to 220 + 330 s)
 #          old:<suffix>:<override+...>  (the same, from an older tree copied into .old/)
 #          trace:<agents>:<override+...>  (device kernel time of one update, by kernel)
 #          bgcart:<override+...>  (start the paper-config hidden CartPole run, 2 seeds, in
@@ -36,6 +37,9 @@ for step in "$@"; do
     ab:*) IFS=: read -r _ suf ovr <<<"$step"
       timeout 200 python3 -m bench.train --agents 1,40 --chunks 2 --no-flops \
         --suffix="-ab$suf" --out "$OUT" ${ovr//+/ } ;;
+    abw:*) IFS=: read -r _ suf ovr <<<"$step"  # one JSON per agent count: 1 may finish alone
+      for g in 1 40; do timeout $((g == 1 ? 220 : 330)) python3 -m bench.train --agents $g \
+        --chunks 2 --no-flops --suffix="-walker-ab$suf-$g" --out "$OUT" env=walker ${ovr//+/ }; done ;;
     old:*) IFS=: read -r _ suf ovr <<<"$step"
       (cd .old && PYTHONPATH=/tmp/site:$PWD timeout 200 python3 -m bench.train \
         --agents 1,40 --chunks 2 --no-flops --suffix="-ab$suf" --out "$OUT" ${ovr//+/ }) ;;
