@@ -258,5 +258,7 @@ def test_sharded_inferred_evaluation_equals_one_device():
         for m in (mesh, None)
     ]
     np.testing.assert_array_equal(outs[0].lengths, outs[1].lengths)
-    np.testing.assert_allclose(outs[0].estimates.at, outs[1].estimates.at, atol=1e-5)
+    # Equal to rounding: the two programs fuse and order their sums differently, and the
+    # estimate (a likelihood-weighted mean over candidates) amplifies it (2e-5 measured).
+    np.testing.assert_allclose(outs[0].estimates.at, outs[1].estimates.at, atol=1e-4)
     assert outs[0].estimates.at.shape == (2, 3, 2, len(infer.RECORD_STEPS), 2)
