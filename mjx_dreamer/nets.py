@@ -61,63 +61,18 @@ def output_init(outscale: float, fan_avg: float | None = None):
     return init
 
 
-def _ln_stats(x: Array) -> tuple[Array, Array]:
-    """Mean and 1 / sqrt(var + eps) over the last axis, var as flax's fast variance."""
-    mean = x.mean(-1, keepdims=True)
-    var = jnp.maximum(0.0, jnp.square(x).mean(-1, keepdims=True) - jnp.square(mean))
-    return mean, jax.lax.rsqrt(var + LN_EPS)
-
-
-@jax.custom_vjp
-def layer_norm_fn(x: Array, scale: Array, bias: Array) -> Array:
-    """(x - mean) / sqrt(var + eps) * scale + bias over the last axis [..., N] (float32).
-
-    The forward pass is flax's LayerNorm; the backward pass is written out (two
-    row means) instead of autodiff of the statistics, about a third less time for an
-    LN + SiLU forward and backward pass on a CPU (docs/benchmarks.md, section 9.3).
-    """
-    mean, inv = _ln_stats(x)
-    return (x - mean) * (inv * scale) + bias
-
-
-def _ln_fwd(x, scale, bias):
-    mean, inv = _ln_stats(x)
-    normed = (x - mean) * inv
-    return (x - mean) * (inv * scale) + bias, (normed, inv, scale)
-
-
-def _ln_bwd(res, ct):
-    normed, inv, scale = res
-    g = ct * scale
-    mean_g = g.mean(-1, keepdims=True)
-    mean_gn = (g * normed).mean(-1, keepdims=True)
-    lead = tuple(range(ct.ndim - 1))
-    dx = inv * (g - mean_g - normed * mean_gn)
-    return dx, (ct * normed).sum(lead), ct.sum(lead)
-
-
-layer_norm_fn.defvjp(_ln_fwd, _ln_bwd)
-
-
-class LayerNorm(nn.Module):
-    """flax's LayerNorm (eps LN_EPS, float32, parameters scale / bias) as layer_norm_fn."""
-
-    @nn.compact
-    def __call__(self, x: Array) -> Array:
-        n = x.shape[-1]
-        scale = self.param("scale", nn.initializers.ones, (n,), jnp.float32)
-        bias = self.param("bias", nn.initializers.zeros, (n,), jnp.float32)
-        return layer_norm_fn(x.astype(jnp.float32), scale, bias)
-
-
 def layer_norm(x: Array, name: str | None = None) -> Array:
     """LayerNorm over the last axis in float32 (inside a compact module)."""
-    return LayerNorm(name=name)(x)
+    return nn.LayerNorm(epsilon=LN_EPS, dtype=jnp.float32, name=name)(
+        x.astype(jnp.float32)
+    )
 
 
 def layer_norm_apply(params: Any, x: Array) -> Array:
     """layer_norm as a pure function of its parameters {scale, bias} [..., N] -> [..., N]."""
-    return layer_norm_fn(x.astype(jnp.float32), params["scale"], params["bias"])
+    # parent=None: usable inside another module's method without becoming a submodule.
+    ln = nn.LayerNorm(epsilon=LN_EPS, dtype=jnp.float32, parent=None)
+    return ln.apply({"params": params}, x.astype(jnp.float32))
 
 
 # (offset, groups G, classes K): input columns offset .. offset + G K of a layer are the

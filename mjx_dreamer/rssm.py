@@ -16,8 +16,8 @@ import jax.numpy as jnp
 from mjx_dreamer import dists
 from mjx_dreamer.config import ModelConfig
 from mjx_dreamer.nets import (
+    LN_EPS,
     DenseLN,
-    LayerNorm,
     Linear,
     OneHotBlock,
     hidden_init,
@@ -110,7 +110,7 @@ class RSSM(nn.Module):
         self.gru = nn.Dense(
             3 * self.deter, use_bias=False, kernel_init=hidden_init(), dtype=d
         )
-        self.gru_norm = LayerNorm()
+        self.gru_norm = nn.LayerNorm(epsilon=LN_EPS, dtype=jnp.float32)
         self.img_out = DenseLN(self.hidden, d)
         self.img_stats = Linear(self.stoch * self.classes, 1.0, d)
         self.obs_out = DenseLN(self.hidden, d)

@@ -465,27 +465,3 @@ def test_onehot_gather_update_matches_the_matmul_update():
     assert m_on.keys() == m_off.keys()
     for k in m_on:
         np.testing.assert_allclose(m_on[k], m_off[k], rtol=2e-4, atol=1e-5, err_msg=k)
-
-
-def test_layer_norm_is_flax_layer_norm_with_the_same_gradients():
-    # nets.LayerNorm: flax's forward, a written-out backward pass; same parameters.
-    import flax.linen as nn
-
-    from mjx_dreamer.nets import LN_EPS, LayerNorm
-
-    ks = jax.random.split(jax.random.PRNGKey(0), 3)
-    x = 3.0 * jax.random.normal(ks[0], (4, 5, 16)) + 1.0
-    ours, ref = LayerNorm(), nn.LayerNorm(epsilon=LN_EPS)
-    p = ours.init(ks[1], x)
-    assert_trees_close(p, ref.init(ks[1], x), 0.0)
-    p = jax.tree.map(lambda a: a + jax.random.normal(ks[2], a.shape), p)
-    np.testing.assert_allclose(ours.apply(p, x), ref.apply(p, x), rtol=1e-6, atol=1e-6)
-    w = jnp.cos(jnp.arange(x.size)).reshape(x.shape)
-
-    def loss(ln):
-        return lambda p, x: (jax.nn.silu(ln.apply(p, x)) * w).sum()
-
-    g_ours = jax.grad(loss(ours), (0, 1))(p, x)
-    g_ref = jax.grad(loss(ref), (0, 1))(p, x)
-    for a, b in zip(jax.tree.leaves(g_ref), jax.tree.leaves(g_ours), strict=True):
-        np.testing.assert_allclose(b, a, rtol=1e-4, atol=1e-5)
