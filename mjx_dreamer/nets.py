@@ -89,8 +89,9 @@ def _onehot_forward(x: Array, kernel: Array, block: OneHotBlock, dtype: Any) -> 
     """x @ kernel with the one-hot block's product as G row gathers instead of a matmul.
 
     z W_z of one-hot z is the sum of one kernel row per group: G row reads instead of a
-    G K-deep product (on a CPU 2-4x faster; docs/benchmarks.md, section 9). An all-zero
-    group reads an appended zero row. Equal to the matmul up to the order of the sum.
+    G K-deep product (on a CPU about 4x faster for that part; docs/benchmarks.md,
+    section 9.3). An all-zero group reads an appended zero row. Equal to the matmul up
+    to the order of the sum.
     """
     off, groups, classes = block
     end = off + groups * classes
