@@ -375,8 +375,7 @@ def main() -> None:
             w.name: {**ready[w.name], "argv": w.proc.args[1:]} for w in workers
         },
         "variants": {
-            n: {"xla": x, "env": e, "overrides": o, "updates_per_call": max(1, k)}
-            for n, x, e, o, k in variants
+            n: {"xla": x, "env": e, "overrides": o} for n, x, e, o, _ in variants
         },
         "pairs": pairs,
         "summary": summary,
