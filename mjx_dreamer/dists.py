@@ -9,11 +9,13 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from mjx_dreamer.nets import symexp, symlog
 
 Array = jax.Array
 sg = jax.lax.stop_gradient
+HIGHEST = jax.lax.Precision.HIGHEST
 
 
 # --- categorical (latents and discrete actions) -------------------------------------
@@ -36,9 +38,17 @@ def onehot_sample(key: Array, logits: Array) -> Array:
     4.5x the time of this on a CPU (16k x 32 x 32: 346 vs 77 ms).
     """
     k = logits.shape[-1]
-    cdf = jnp.cumsum(jax.nn.softmax(sg(logits).astype(jnp.float32), -1), -1)
+    # The cumulative sum and the count below as products with constant [K, K] / [K]
+    # matrices: XLA's CPU cumsum (a reduce-window) and a 32-wide reduction were several
+    # times slower than these small matmuls (docs/benchmarks.md, section 9.4).
+    probs = jax.nn.softmax(sg(logits).astype(jnp.float32), -1)
+    cdf = jnp.dot(probs, np.triu(np.ones((k, k), np.float32)), precision=HIGHEST)
     u = jax.random.uniform(key, logits.shape[:-1] + (1,)) * cdf[..., -1:]
-    idx = jnp.minimum((cdf <= u).sum(-1), k - 1)  # the min guards the rounding at u ~ 1
+    below = (cdf <= u).astype(jnp.float32)
+    count = jnp.dot(below, np.ones(k, np.float32), precision=HIGHEST)
+    idx = jnp.minimum(
+        count.astype(jnp.int32), k - 1
+    )  # the min guards rounding at u ~ 1
     return jax.nn.one_hot(idx, k, dtype=jnp.float32)
 
 

@@ -15,6 +15,7 @@ from typing import Any
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 Array = jax.Array
 LN_EPS = 1e-3  # DreamerV3's LayerNorm eps, not flax's 1e-6
@@ -85,6 +86,24 @@ def _dense(x: Array, kernel: Array, dtype: Any) -> Array:
     return jnp.dot(x.astype(dtype), kernel.astype(dtype))
 
 
+def _onehot_rows(z: Array, groups: int, classes: int) -> Array:
+    """Table row of each group of flat one-hot z [..., G K] -> int32 [..., G].
+
+    Group g's row is g (K + 1) + its class, or g (K + 1) + K (the zero row) for an
+    all-zero group: sum_k z_gk (k - K) + K, as one product with a [G K, G] matrix
+    (a reduction over 32 classes is several times slower on a CPU than this matmul;
+    docs/benchmarks.md, section 9.4). A straight-through sample's hot entry,
+    sg(s) + p - sg(p), can be 1 -+ 1 ulp, and its other entries are exactly 0: round,
+    not truncate.
+    """
+    k = np.arange(groups * classes)
+    coef = np.zeros((groups * classes, groups), np.float32)
+    coef[k, k // classes] = k % classes - classes
+    cls = jnp.dot(z.astype(jnp.float32), coef, precision=jax.lax.Precision.HIGHEST)
+    row = jnp.round(cls + classes).astype(jnp.int32)
+    return row + (classes + 1) * jnp.arange(groups, dtype=jnp.int32)
+
+
 def _onehot_forward(x: Array, kernel: Array, block: OneHotBlock, dtype: Any) -> Array:
     """x @ kernel with the one-hot block's product as G row gathers instead of a matmul.
 
@@ -95,12 +114,7 @@ def _onehot_forward(x: Array, kernel: Array, block: OneHotBlock, dtype: Any) -> 
     """
     off, groups, classes = block
     end = off + groups * classes
-    z = x[..., off:end].reshape(x.shape[:-1] + (groups, classes))
-    # The class of a one-hot group, `classes` for a zero group. A straight-through
-    # sample's hot entry, sg(s) + p - sg(p), can be 1 -+ 1 ulp: round, not truncate.
-    cls = jnp.arange(classes, dtype=z.dtype)
-    row = jnp.round((z * cls).sum(-1) + classes * (1.0 - z.sum(-1)))
-    row = row.astype(jnp.int32) + (classes + 1) * jnp.arange(groups)
+    row = _onehot_rows(x[..., off:end], groups, classes)
     kz = kernel[off:end].astype(dtype).reshape(groups, classes, -1)
     table = jnp.concatenate([kz, jnp.zeros_like(kz[:, :1])], 1)
     table = table.reshape(groups * (classes + 1), -1)
