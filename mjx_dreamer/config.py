@@ -84,6 +84,9 @@ class ModelConfig:
     # The one-hot latent's share of a first layer as row gathers, not a matmul (same
     # math; faster on a CPU): auto = on a CPU in float32.
     onehot_gather: Literal["auto", "on", "off"] = "auto"
+    # The observe scan's weight gradients as one product each after the scan, not
+    # accumulated step by step in the backward loop (same math; mjx_dreamer/scan_taps).
+    observe_taps: Literal["on", "off"] = "on"
     counterfactual_fraction: float = (
         0.0  # crssm: imagination starts in sampled contexts
     )

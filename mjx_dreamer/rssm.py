@@ -13,7 +13,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from mjx_dreamer import dists
+from mjx_dreamer import dists, scan_taps
 from mjx_dreamer.config import ModelConfig
 from mjx_dreamer.nets import (
     LN_EPS,
@@ -24,6 +24,7 @@ from mjx_dreamer.nets import (
     layer_norm_apply,
     onehot_gather,
 )
+from mjx_dreamer.scan_taps import Tap
 
 Array = jax.Array
 sg = jax.lax.stop_gradient
@@ -212,12 +213,17 @@ class RSSM(nn.Module):
         d = self.dtype  # products in the compute dtype, their sum in float32
         return jnp.dot(embed.astype(d), kernel.astype(d), preferred_element_type=F32)
 
+    def _deter_part(self, deter: Array) -> Array:
+        """The GRU state's share of obs_out's product, h W_h: [..., D] -> [..., H]."""
+        kernel = self.obs_out.variables["params"]["Dense_0"]["kernel"][: self.deter]
+        d = self.dtype
+        return jnp.dot(deter.astype(d), kernel.astype(d), preferred_element_type=F32)
+
     def posterior_step(self, deter: Array, embed_part: Array, key: Array) -> RSSMState:
         """q(z_t | h_t, e_t) from h_t [..., D] and embed_part(e_t) [..., H] -> post."""
         params = self.obs_out.variables["params"]
-        kernel = params["Dense_0"]["kernel"][: self.deter].astype(self.dtype)
-        x = jnp.dot(deter.astype(self.dtype), kernel, preferred_element_type=F32)
-        x = layer_norm_apply(params["LayerNorm_0"], x + embed_part)  # obs_out's own LN
+        x = self._deter_part(deter) + embed_part
+        x = layer_norm_apply(params["LayerNorm_0"], x)  # obs_out's own LN
         logit = self._logits(self.obs_stats(jax.nn.silu(x)))
         return RSSMState(deter, dists.onehot_st_sample(key, logit), logit)
 
@@ -227,6 +233,31 @@ class RSSM(nn.Module):
 
 
 # --- scan drivers (time-major inside) ------------------------------------------------
+
+
+def observe_taps(rssm: RSSM) -> dict[str, Tap]:
+    """The observe step's products whose weight gradients scan_taps takes once."""
+    z = rssm.stoch * rssm.classes
+    return {
+        "img_in": Tap(
+            ("img_in", "Dense_0"),
+            "__call__",
+            ("img_in", "Dense_0", "kernel"),
+            None,
+            rssm.hidden,
+        ),
+        "gru": Tap(("gru",), "__call__", ("gru", "kernel"), None, 3 * rssm.deter),
+        "obs_deter": Tap(
+            (), "_deter_part", ("obs_out", "Dense_0", "kernel"), rssm.deter, rssm.hidden
+        ),
+        "obs_stats": Tap(
+            ("obs_stats", "Dense_0"),
+            "__call__",
+            ("obs_stats", "Dense_0", "kernel"),
+            None,
+            z,
+        ),
+    }
 
 
 def initial_state(rssm: RSSM, params: Any, batch: int) -> RSSMState:
@@ -244,24 +275,28 @@ def observe(
     key: Array,
     start: RSSMState | None = None,
     unroll: int = 1,
+    taps: bool = True,
 ) -> tuple[RSSMState, RSSMState]:
-    """Scan obs_step over [T, B, ...] inputs -> (post, prior), each [T, B, ...]."""
+    """Scan obs_step over [T, B, ...] inputs -> (post, prior), each [T, B, ...].
+
+    taps: the scanned layers' weight gradients once after the scan (scan_taps).
+    """
     T, B = is_first.shape
     if start is None:
         start = initial_state(rssm, params, B)
 
-    def step(prev, xs):
+    def step(p, prev, xs):
         e_part, a, first, c, k = xs
-        post = rssm.apply(
-            {"params": params}, prev, a, e_part, first, c, k, method=RSSM.obs_step_part
+        return rssm.apply(
+            {"params": p}, prev, a, e_part, first, c, k, method=RSSM.obs_step_part
         )
-        return post, post
 
     keys = jax.random.split(key, T)
     # The embedding's product for all T steps in one matmul (RSSM.embed_part).
     e_part = rssm.apply({"params": params}, embed, method=RSSM.embed_part)
-    _, post = jax.lax.scan(
-        step, start, (e_part, prev_action, is_first, context, keys), unroll=unroll
+    xs = (e_part, prev_action, is_first, context, keys)
+    post = scan_taps.scan(
+        step, observe_taps(rssm) if taps else {}, params, start, xs, unroll
     )
     prior = rssm.apply({"params": params}, post.deter, method=RSSM.prior)
     return post, prior

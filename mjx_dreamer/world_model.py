@@ -255,7 +255,12 @@ def make_world_model(
         )
         xs = (emb, prev_action, batch.is_first, batch.context)
         return rssm_lib.observe(
-            rssm, params["rssm"], *map(_time_major, xs), key=key, unroll=m.scan_unroll
+            rssm,
+            params["rssm"],
+            *map(_time_major, xs),
+            key=key,
+            unroll=m.scan_unroll,
+            taps=m.observe_taps == "on",
         )
 
     def observe(params, batch: Transition, key) -> RSSMState:

@@ -465,3 +465,38 @@ def test_onehot_gather_update_matches_the_matmul_update():
     assert m_on.keys() == m_off.keys()
     for k in m_on:
         np.testing.assert_allclose(m_on[k], m_off[k], rtol=2e-4, atol=1e-5, err_msg=k)
+
+
+@pytest.mark.parametrize("gather", ["on", "off"])
+def test_observe_taps_give_the_gradient_of_the_plain_scan(gather):
+    # model.observe_taps (scan_taps): the observe scan's kernel gradients taken once
+    # after the scan equal those autodiff accumulates in the backward loop.
+    from mjx_dreamer.world_model import make_world_model
+
+    def grads(taps):
+        over = [f"model.onehot_gather={gather}", f"model.observe_taps={taps}"]
+        cfg = parse(["model=debug", "mode=crssm", *over])
+        wm = make_world_model(cfg, *SIZES["continuous"][:2], False, C)
+        params = wm.init(jax.random.PRNGKey(1))
+        batch = random_batch(jax.random.PRNGKey(0), cfg, "continuous")
+        loss = lambda p: wm.loss(p, batch, jax.random.PRNGKey(2))[0]
+        return jax.jit(jax.value_and_grad(loss))(params)
+
+    (l_on, g_on), (l_off, g_off) = grads("on"), grads("off")
+    assert l_on == l_off  # the forward pass is the same computation
+    rssm = g_off["rssm"]
+    for path in (
+        ("gru", "kernel"),
+        ("img_in", "Dense_0", "kernel"),
+        ("obs_out", "Dense_0", "kernel"),
+        ("obs_stats", "Dense_0", "kernel"),
+    ):
+        a, b = rssm, g_on["rssm"]
+        for p in path:
+            a, b = a[p], b[p]
+        assert np.abs(np.asarray(a)).max() > 1e-6, path  # a gradient to compare
+        scale = np.abs(np.asarray(a)).max()
+        np.testing.assert_allclose(b, a, rtol=0, atol=2e-5 * scale, err_msg=str(path))
+    for a, b in zip(jax.tree.leaves(g_off), jax.tree.leaves(g_on), strict=True):
+        scale = max(np.abs(np.asarray(a)).max(), 1e-6)
+        np.testing.assert_allclose(b, a, rtol=0, atol=2e-5 * scale)
