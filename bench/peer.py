@@ -228,6 +228,12 @@ def machine() -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--settle",
+        type=float,
+        default=0.0,
+        help="seconds of idle machine before each worker's timed updates",
+    )
     ap.add_argument("--pairs", type=int, default=5)
     ap.add_argument("--steps", type=int, default=3, help="warm updates per timing")
     ap.add_argument("--batch", type=int, default=16)
@@ -321,6 +327,7 @@ def main() -> None:
             row = {}
             order = workers if i % 2 == 0 else workers[::-1]  # A B / B A
             for w in order:
+                time.sleep(args.settle)
                 reply = w.ask(f"steps {args.steps}")
                 times = reply["times"]
                 row[w.name] = {"times_s": times, "median_s": statistics.median(times)}
