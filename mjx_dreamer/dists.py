@@ -46,9 +46,8 @@ def onehot_sample(key: Array, logits: Array) -> Array:
     u = jax.random.uniform(key, logits.shape[:-1] + (1,)) * cdf[..., -1:]
     below = (cdf <= u).astype(jnp.float32)
     count = jnp.dot(below, np.ones(k, np.float32), precision=HIGHEST)
-    idx = jnp.minimum(
-        count.astype(jnp.int32), k - 1
-    )  # the min guards rounding at u ~ 1
+    # The min guards the rounding at u ~ 1.
+    idx = jnp.minimum(count.astype(jnp.int32), k - 1)
     return jax.nn.one_hot(idx, k, dtype=jnp.float32)
 
 

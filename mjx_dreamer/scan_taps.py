@@ -93,6 +93,8 @@ def scan(
     observe scan's posterior). Under reverse-mode autodiff, the tapped kernels'
     gradients are taken once after the scan (module docstring).
     """
+    if not taps:
+        return _plain(step, params, init, xs, unroll)
     return _scan(step, _freeze(taps), unroll, params, init, xs)
 
 
