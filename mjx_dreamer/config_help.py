@@ -96,7 +96,7 @@ KEY_HELP = {
     "model.compute_dtype": "dtype of the network matmuls (parameters stay float32)",
     "model.scan_unroll": "steps per loop iteration of the RSSM scans (same math)",
     "model.onehot_gather": "z W of the one-hot latent as row gathers (auto: CPU, f32)",
-    "model.observe_taps": "observe-scan weight gradients once after the scan (same math)",
+    "model.observe_taps": "observe-scan weight gradients once after the scan (faster; off)",
     "model.counterfactual_fraction": "crssm: share of imagination starts in sampled contexts",
     "train.steps": "env steps per agent over all its envs, prefill included; 0 = the "
     "paper's budget (50k CartPole, 500k Walker)",
