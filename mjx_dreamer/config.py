@@ -86,9 +86,8 @@ class ModelConfig:
     onehot_gather: Literal["auto", "on", "off"] = "auto"
     # The observe scan's weight gradients as one product each after the scan, not
     # accumulated step by step in the backward loop (same math, faster; mjx_dreamer/
-    # scan_taps). Off by default: the sum's other order rounds differently in a
-    # batched program than alone, and an agent trained in a batch then drifts from the
-    # same agent trained alone (docs/benchmarks.md, section 9.4).
+    # scan_taps). Off by default: with it, an agent trained in a batch drifts from the
+    # same agent trained alone beyond rounding level (docs/benchmarks.md, section 9.4).
     observe_taps: Literal["on", "off"] = "off"
     counterfactual_fraction: float = (
         0.0  # crssm: imagination starts in sampled contexts

@@ -275,7 +275,7 @@ def observe(
     key: Array,
     start: RSSMState | None = None,
     unroll: int = 1,
-    taps: bool = True,
+    taps: bool = False,
 ) -> tuple[RSSMState, RSSMState]:
     """Scan obs_step over [T, B, ...] inputs -> (post, prior), each [T, B, ...].
 
