@@ -35,9 +35,6 @@ KEYS = {
 }
 
 
-EXPERTS = 20  # setting=experts trains one agent per unique expert context and seed
-
-
 def _context_values(spec: str, key: str, bounds, dim: int) -> None:
     """Check a contexts= / counterfactual= spec against the env's physical bounds."""
     for item in (s.strip() for s in spec.split(",")):
@@ -65,6 +62,7 @@ def _parse(argv: list[str]) -> tuple[list[str], dict]:
     """(run dirs, options), every one checked before jax is imported."""
     from mjx_dreamer import cli
     from mjx_dreamer.config import CONTEXT_BOUNDS
+    from mjx_dreamer.specs import agent_specs
 
     dirs, opts = cli.parse_script_args(argv, KEYS, "dream.py")
     post, steps = opts.get("post_steps", 5), opts.get("steps", 100)
@@ -83,8 +81,7 @@ def _parse(argv: list[str]) -> tuple[list[str], dict]:
         for key in ("contexts", "counterfactual"):
             if opts.get(key, "") not in ("", "none"):
                 _context_values(opts[key], key, bounds, d_idx)
-        per_seed = sum(EXPERTS if s == "experts" else 1 for s in cfg.setting)
-        agents = per_seed * len(cfg.seeds)
+        agents = len(agent_specs(cfg))
         if not 0 <= opts.get("agent", 0) < agents:
             raise ValueError(
                 f"agent={opts['agent']} is out of range (the run has {agents})"

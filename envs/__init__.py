@@ -5,16 +5,24 @@ from __future__ import annotations
 import contextlib as _contextlib
 import io as _io
 
-# mujoco.mjx prints "Failed to import warp" on machines without NVIDIA warp (we use
-# impl="jax" everywhere); keep it out of the CLI's output.
-with _contextlib.redirect_stdout(_io.StringIO()):
-    import mujoco.mjx  # noqa: F401
+from envs import contexts as _contexts
 
-NAMES = ("cartpole", "walker")
+NAMES = tuple(_contexts.SPACES)
+
+
+def import_mjx():
+    """mujoco.mjx, imported quietly: without NVIDIA warp it prints "Failed to import
+    warp" (we use impl="jax" everywhere), kept out of the CLI's output. Not imported with
+    the package, so that envs.contexts reads without jax."""
+    with _contextlib.redirect_stdout(_io.StringIO()):
+        import mujoco.mjx
+
+    return mujoco.mjx
 
 
 def make_physics(name: str, dynamics: str = "mjx", solver: str = "fast"):
     """Physics record of a named env (cartpole: dynamics=mjx|carl; walker: solver)."""
+    import_mjx()
     if name == "cartpole":
         from envs import cartpole
 
@@ -55,14 +63,15 @@ def _module(name: str):
     """The env's module (imported on first use: walker's model build is slow)."""
     if name not in NAMES:
         raise ValueError(f"unknown env {name!r}; choose from {NAMES}")
+    import_mjx()
     import importlib
 
     return importlib.import_module(f"envs.{name}")
 
 
 def context_space(name: str):
-    """ContextSpace of a named env, without building its model."""
-    return _module(name).CONTEXTS
+    """ContextSpace of a named env, without building its model (no jax)."""
+    return _contexts.space(name)
 
 
 def max_return(name: str) -> float:

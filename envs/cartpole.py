@@ -15,41 +15,14 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import mujoco
-from mujoco import mjx
 
-from envs.base import ContextSpace, Physics, local_device
+from envs import contexts, import_mjx
+from envs.base import Physics, local_device
 
+mjx = import_mjx()
 Array = jax.Array
 
-CONTEXTS = ContextSpace(
-    names=("gravity", "length"),
-    defaults=(9.8, 0.5),
-    lower=(0.0, 0.0),
-    strict=(True, True),
-    train_lo=(4.9, 0.35),
-    train_hi=(14.7, 0.75),
-    interp_single=(
-        (4.9, 7.35, 9.8, 12.25, 14.7),
-        (0.4, 0.5, 0.6, 0.7),
-    ),
-    extrap_single=(
-        (0.98, 1.715, 2.45, 3.185, 3.92, 15.68, 16.66, 17.64, 18.62, 19.6),
-        (0.1, 0.15, 0.2, 0.25, 0.3, 0.8, 0.85, 0.9, 0.95, 1.0),
-    ),
-    interp_double=((4.9, 9.8, 14.7), (0.5, 0.7)),
-    extrap_double=(
-        (0.98, 2.45, 3.92, 15.68, 17.64, 19.6),
-        (0.1, 0.2, 0.3, 0.8, 0.9, 1.0),
-    ),
-    experts=(
-        *((g, 0.5) for g in (0.98, 2.45, 3.92, 4.9, 9.8, 14.7, 15.68, 17.64, 19.6)),
-        *((9.8, v) for v in (0.1, 0.2, 0.3, 0.5, 0.7, 0.8, 0.9, 1.0)),
-        (2.45, 0.2),
-        (17.64, 0.2),
-        (17.64, 0.9),
-        (2.45, 0.9),
-    ),
-)
+CONTEXTS = contexts.CARTPOLE
 
 # gym CartPole-v1 constants (docs/method.md 9.1).
 TAU = 0.02

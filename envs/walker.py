@@ -17,41 +17,14 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
 
-from envs.base import ContextSpace, Physics, local_device
+from envs import contexts, import_mjx
+from envs.base import Physics, local_device
 
+mjx = import_mjx()
 Array = jax.Array
 
-_G_SINGLE_I = (4.9, 7.35, 9.81, 12.25, 14.7)
-_G_SINGLE_E = (0.98, 1.715, 2.45, 3.185, 3.92, 15.68, 16.66, 17.64, 18.62, 19.6)
-_G_DOUBLE_I = (4.9, 9.81, 14.7)
-_G_DOUBLE_E = (0.98, 2.45, 3.92, 15.68, 17.64, 19.6)
-_S_SINGLE_I = (0.5, 0.75, 1.0, 1.25, 1.5)
-_S_SINGLE_E = (0.1, 0.2, 0.3, 0.4, 1.6, 1.7, 1.8, 1.9, 2.0)
-_S_DOUBLE_I = (0.5, 1.0, 1.5)
-_S_DOUBLE_E = (0.1, 0.3, 1.6, 1.8, 2.0)
-
-CONTEXTS = ContextSpace(
-    names=("gravity", "actuator_strength"),
-    defaults=(9.81, 1.0),
-    lower=(0.0, 0.0),
-    strict=(
-        True,
-        False,
-    ),  # zero gravity is degenerate; zero strength is a valid context
-    train_lo=(4.9, 0.5),
-    train_hi=(14.7, 1.5),
-    interp_single=(_G_SINGLE_I, _S_SINGLE_I),
-    extrap_single=(_G_SINGLE_E, _S_SINGLE_E),
-    interp_double=(_G_DOUBLE_I, _S_DOUBLE_I),
-    extrap_double=(_G_DOUBLE_E, _S_DOUBLE_E),
-    experts=tuple(
-        [(g, 1.0) for g in (0.98, 2.45, 3.92, 4.9, 9.81, 14.7, 15.68, 17.64, 19.6)]
-        + [(9.81, s) for s in (0.1, 0.3, 0.5, 1.0, 1.5, 1.6, 1.8, 2.0)]
-        + [(2.45, 0.3), (17.64, 0.3), (17.64, 1.8), (2.45, 1.8)]
-    ),
-)
+CONTEXTS = contexts.WALKER
 
 N_SUBSTEPS = 10  # control dt 0.025 s = 10 x 0.0025 s physics steps
 EPISODE_LENGTH = 1000

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 from fractions import Fraction
 from typing import Literal
 
+from envs import contexts as env_contexts
+
 ENV_BUDGET = {"cartpole": 50_000, "walker": 500_000}
 SEED_LABELS = (0, 42, 1337, 13, 71, 1994, 1997, 908, 2102, 3)
 # Seeds of the experts and of the random baseline, whatever seeds a run has.
@@ -391,12 +393,11 @@ def steps_written(cfg: Config) -> int:
     ) * cfg.env.num_envs
 
 
-# Physical lower bound of each context dim and whether it is strict (> rather than >=),
-# as envs/<env>.py's CONTEXTS has them (a test checks they agree): env.context is
-# checked here, before jax is imported.
+# Per env, (name, physical lower bound, strict: > rather than >=) of each context dim,
+# read from envs/contexts.py (no jax): env.context is checked here, before jax starts.
 CONTEXT_BOUNDS = {
-    "cartpole": (("gravity", 0.0, True), ("length", 0.0, True)),
-    "walker": (("gravity", 0.0, True), ("actuator_strength", 0.0, False)),
+    name: tuple(zip(s.names, s.lower, s.strict, strict=True))
+    for name, s in env_contexts.SPACES.items()
 }
 
 _POS, _NONNEG = (lambda v: v > 0, "> 0"), (lambda v: v >= 0, ">= 0")

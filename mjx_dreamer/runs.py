@@ -25,39 +25,15 @@ from envs.base import Env
 from mjx_dreamer import config as C
 from mjx_dreamer import io, sharding
 from mjx_dreamer.agent import Agent, AgentParams, acting_params, make_agent
+from mjx_dreamer.specs import AgentSpec, agent_specs
 
 Array = jax.Array
 AGENT_FILE = io.AGENT_FILE
 
 
-class AgentSpec(NamedTuple):
-    """Who one agent of a batch is: its training setting, seed label and context."""
-
-    setting: str  # default | single_0 | single_1 | dual | specific
-    seed: int
-    context: tuple[float, ...] | None  # the single context of setting=specific
-
-
 def agent_key(seed_label: int) -> Array:
     """PRNG key of an agent, derived from its seed label alone (batch-independent)."""
     return jax.random.PRNGKey(seed_label)
-
-
-def agent_specs(cfg: C.Config, space) -> list[AgentSpec]:
-    """Every agent of the batch, setting-major; `experts` expands to the expert set."""
-    specs = []
-    for setting in cfg.setting:
-        for seed in cfg.seeds:
-            if setting == "experts":  # the 20 unique expert contexts of the env
-                unique = list(
-                    dict.fromkeys(tuple(float(v) for v in c) for c in space.experts)
-                )
-                specs += [AgentSpec("specific", seed, c) for c in unique]
-            elif setting == "specific":
-                specs.append(AgentSpec(setting, seed, tuple(cfg.env.context)))
-            else:
-                specs.append(AgentSpec(setting, seed, None))
-    return specs
 
 
 def training_pools(cfg: C.Config, env: Env) -> tuple[np.ndarray, np.ndarray]:

@@ -59,6 +59,9 @@ BLOCKS = {
         steps=100_000,
     ),
 }
+# Training return at which an agent counts as converged: CartPole's maximum is 500;
+# Walker has no such threshold (its convergence records the last and best returns).
+TARGETS = {"cartpole": 475.0}
 KEYS = {
     "block": str,
     "out": str,
@@ -154,27 +157,30 @@ def program_args(opts: dict, p: Program, overrides: list[str]) -> list[str]:
     return args + overrides
 
 
-def convergence(run_dir: str, target: float) -> list[dict]:
-    """Per agent: first env step whose chunk return >= target, last and best return."""
+def convergence(run_dir: str, target: float | None) -> list[dict]:
+    """Per agent (specs.agent_specs order): first env step whose chunk return reached
+    target (None: no target, e.g. Walker), the last and the best chunk return."""
+    from mjx_dreamer.specs import agent_specs
+
     rows = [json.loads(x) for x in open(os.path.join(run_dir, "metrics.jsonl"))]
     rows = [r for r in rows if r.get("phase") == "train"]
     cfg = C.from_dict(json.load(open(os.path.join(run_dir, "config.json"))))
-    out, i = [], 0
-    for setting in cfg.setting:
-        for seed in cfg.seeds:
-            rets = [(r["env_steps"], r["per_agent"]["env/return"][i]) for r in rows]
-            rets = [(s, v) for s, v in rets if v is not None]
+    out = []
+    for i, spec in enumerate(agent_specs(cfg)):
+        rets = [(r["env_steps"], r["per_agent"]["env/return"][i]) for r in rows]
+        rets = [(s, v) for s, v in rets if v is not None]
+        hit = None
+        if target is not None:
             hit = next((s for s, v in rets if v >= target), None)
-            out.append(
-                {
-                    "setting": setting,
-                    "seed": seed,
-                    "reached_at": hit,
-                    "last": rets[-1][1] if rets else None,
-                    "best": max((v for _, v in rets), default=None),
-                }
-            )
-            i += 1
+        rec = {"setting": spec.setting, "seed": spec.seed}
+        if spec.context is not None:
+            rec["context"] = list(spec.context)
+        rec |= {
+            "reached_at": hit,
+            "last": rets[-1][1] if rets else None,
+            "best": max((v for _, v in rets), default=None),
+        }
+        out.append(rec)
     return out
 
 
@@ -212,7 +218,7 @@ def run(opts: dict, overrides: list[str]) -> dict:
             train_seconds=rec.get("train_seconds", 0.0) + t1 - t0,
             eval_seconds=time.time() - t1,
             agents=info["agents"],
-            convergence=convergence(d, 475.0 if b.env == "cartpole" else 0.0),
+            convergence=convergence(d, TARGETS.get(b.env)),
         )
         _write_json(log_path, log)
         print(f"[study] {p.name}: {t1 - t0:.0f} s train, {time.time() - t1:.0f} s eval")

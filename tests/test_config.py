@@ -158,17 +158,6 @@ def test_zero_steps_is_the_paper_budget_and_ranges_name_real_keys():
     assert set(C.RANGES) <= set(C.all_keys())
 
 
-@pytest.mark.parametrize("env", ["cartpole", "walker"])
-def test_context_bounds_match_the_envs(env):
-    import envs
-
-    space = envs.context_space(env)
-    bounds = C.CONTEXT_BOUNDS[env]
-    assert tuple(b[0] for b in bounds) == space.names
-    assert tuple(b[1] for b in bounds) == space.lower
-    assert tuple(b[2] for b in bounds) == space.strict
-
-
 def _no_jax(script, *args):
     """Run an entry script's main() in a fresh interpreter; fail if it imported jax."""
     code = (

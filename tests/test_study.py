@@ -3,13 +3,15 @@ plus one whole debug-sized block under -m slow."""
 
 import json
 import os
+import sys
 
 import numpy as np
 import pytest
 from conftest import run_cli
 
+import envs
 from mjx_dreamer import config as C
-from mjx_dreamer import study
+from mjx_dreamer import specs, study
 from mjx_dreamer.eval_run import method
 
 
@@ -101,6 +103,32 @@ def test_convergence_reads_per_agent_returns(tmp_path):
     assert [g["reached_at"] for g in got] == [None, 2000, 4000, None]
     assert [g["last"] for g in got] == [60, 300, 476, 200]
     assert [g["best"] for g in got] == [60, 480, 476, 200]
+
+
+def test_convergence_of_an_experts_program_follows_the_agent_order(tmp_path):
+    """setting=experts is 20 agents per seed (one per unique expert context), seed-major
+    within the setting: convergence names each agent's seed and context in that order."""
+    cfg = C.parse(["env=walker", "mode=hidden", "setting=experts", "seeds=0,42"])
+    (tmp_path / "config.json").write_text(C.dumps(cfg))
+    experts = specs.expert_contexts(envs.context_space("walker"))
+    assert len(experts) == 20
+    returns = [float(i) for i in range(40)]  # agent i returns i
+    rows = [{"phase": "train", "env_steps": 4000, "per_agent": {"env/return": returns}}]
+    (tmp_path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    got = study.convergence(str(tmp_path), study.TARGETS.get("walker"))
+    assert len(got) == 40
+    assert [g["seed"] for g in got] == [0] * 20 + [42] * 20
+    assert [tuple(g["context"]) for g in got] == experts * 2
+    assert [g["last"] for g in got] == returns
+    assert all(g["setting"] == "specific" and g["reached_at"] is None for g in got)
+    # The dream script's agent= range comes from the same order: 40 agents here.
+    (tmp_path / "checkpoint.msgpack").write_bytes(b"")
+    sys.path.insert(0, os.path.dirname(os.path.dirname(__file__)))
+    import dream
+
+    assert dream._parse([str(tmp_path), "agent=39"])[1]["agent"] == 39
+    with pytest.raises(ValueError, match="out of range .the run has 40"):
+        dream._parse([str(tmp_path), "agent=40"])
 
 
 def _comparison(method, scores, region):

@@ -1,0 +1,44 @@
+"""The one agent order of a run: who each agent of a batch is (no jax).
+
+Every reader of a run's per-agent arrays (training metrics' ``per_agent`` lists,
+checkpoint leaves [G, ...], eval rows, study.json's convergence, dreams' agent=) indexes
+agents in this order: setting-major, then seed, and for ``setting=experts`` the env's
+unique expert contexts (docs/method.md 10.5) within each seed.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from envs import contexts
+from mjx_dreamer import config as C
+
+
+class AgentSpec(NamedTuple):
+    """Who one agent of a batch is: its training setting, seed label and context."""
+
+    setting: str  # default | single_0 | single_1 | dual | specific
+    seed: int
+    context: tuple[float, ...] | None  # the single context of setting=specific
+
+
+def expert_contexts(space: contexts.ContextSpace) -> list[tuple[float, ...]]:
+    """The env's expert contexts without repeats, in their listed order ([20] of C)."""
+    return list(dict.fromkeys(tuple(float(v) for v in c) for c in space.experts))
+
+
+def agent_specs(cfg: C.Config, space: contexts.ContextSpace | None = None):
+    """Every agent of the batch [G] as AgentSpec (space: the env's, by default)."""
+    space = space or contexts.space(cfg.env.name)
+    specs = []
+    for setting in cfg.setting:
+        for seed in cfg.seeds:
+            if setting == "experts":  # one agent per unique expert context
+                specs += [
+                    AgentSpec("specific", seed, c) for c in expert_contexts(space)
+                ]
+            elif setting == "specific":
+                specs.append(AgentSpec(setting, seed, tuple(cfg.env.context)))
+            else:
+                specs.append(AgentSpec(setting, seed, None))
+    return specs
