@@ -2,7 +2,7 @@
 
 python study.py [block=cartpole-features|cartpole-pixels|walker-features] [out=runs/study-<block>]
                 [seeds=10] [episodes=50] [keep=results/<folder>] [settings=a,b]
-                [programs=hidden,crssm,concat]
+                [programs=hidden,crssm,concat] [infer=false] [dreams=false]
                 [train.py overrides, e.g. model.compute_dtype=bfloat16]
 
 Trains every mode program of the block with the model=study preset (docs/study.md), writes
@@ -11,7 +11,12 @@ gzipped), then <out>/report and <out>/report/claims.md over every program evalua
 <out>. Rerun the same command to resume a block that was cut short. settings= runs a slice
 of the block (e.g. settings=single_1: programs hidden-single_1, crssm-single_1,
 concat-single_1); slices run one after another into one out= add up to the block;
-programs= keeps only the named programs of the block (or of the slice).
+programs= keeps only the named programs of the block (or of the slice). infer=true then
+evaluates each crssm / concat program with the context inferred (infer.jsonl, as eval.py
+context=inferred); dreams=true (pixel blocks) then writes the dream panels of each crssm /
+concat program's first agent trained on varied pole lengths (<program>/dreams, as dream.py
+with its defaults: 0.1 m and 1.0 m poles, each conditioned on both). The block owns env=,
+obs=, mode=, setting=, run_dir= and resume= (refused as overrides).
 Exit status: 2 bad input, 1 a failed run.
 """
 

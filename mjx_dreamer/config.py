@@ -16,8 +16,25 @@ from envs import contexts as env_contexts
 
 ENV_BUDGET = {"cartpole": 50_000, "walker": 500_000}
 SEED_LABELS = (0, 42, 1337, 13, 71, 1994, 1997, 908, 2102, 3)
+SEED_SET_STRIDE = 10_000  # seed set k >= 1: labels k * 10000 + 0..9 (none in set 0)
 # Seeds of the experts and of the random baseline, whatever seeds a run has.
 RANDOM_SEEDS = SEED_LABELS[:5]
+
+
+def seed_labels(seed_set: int, n: int) -> tuple[int, ...]:
+    """The first n labels of a disjoint seed set: set 0 is the paper's (docs/method.md
+    10.7), set k >= 1 is k * SEED_SET_STRIDE + 0..n-1, so no two sets share a label."""
+    if seed_set == 0:
+        return SEED_LABELS[:n]
+    return tuple(seed_set * SEED_SET_STRIDE + i for i in range(n))
+
+
+def seed_set_of(label: int) -> int | None:
+    """The seed set a label belongs to, None for a label of no set."""
+    if label in SEED_LABELS:
+        return 0
+    k, i = divmod(int(label), SEED_SET_STRIDE)
+    return k if k >= 1 and i < len(SEED_LABELS) else None
 
 
 class ConfigError(ValueError):

@@ -62,6 +62,15 @@ BLOCKS = {
 # Training return at which an agent counts as converged: CartPole's maximum is 500;
 # Walker has no such threshold (its convergence records the last and best returns).
 TARGETS = {"cartpole": 475.0}
+# train.py keys that each program of a block sets itself, with what to use instead.
+OWNED = {
+    "env": "choose the block (block=walker-features, ...)",
+    "obs": "choose the block (block=cartpole-pixels, ...)",
+    "mode": "each program has its own (programs=crssm,... picks programs)",
+    "setting": "each program has its own (settings=dual,... picks a slice)",
+    "run_dir": "each program trains in <out>/<program> (set out=)",
+    "resume": "rerunning the same study command resumes the block",
+}
 KEYS = {
     "block": str,
     "out": str,
@@ -70,6 +79,9 @@ KEYS = {
     "keep": str,
     "settings": str,
     "programs": str,
+    "infer": bool,
+    "dreams": bool,
+    "seed_set": int,
 }
 
 
@@ -112,18 +124,25 @@ def parse(argv: list[str]) -> tuple[dict, list[str]]:
         "keep": "",  # a folder (e.g. in results/) that gets each finished program's files
         "settings": "",  # a slice of the block: only these training settings
         "programs": "",  # only these of its programs (hidden, crssm, concat, experts)
+        "infer": False,  # then evaluate crssm / concat programs with the context inferred
+        "dreams": False,  # then the dream panels of crssm / concat pixel programs
+        "seed_set": 0,  # 0: the paper's seed labels; k >= 1: disjoint labels (config.py)
     }
     rest = []
     for arg in argv:
         key, _, raw = arg.partition("=")
         if key in KEYS:
             opts[key] = C.coerce(key, raw, KEYS[key])
+        elif key in OWNED:
+            raise C.ConfigError(f"{key}= is the block's to set: {OWNED[key]}")
         else:
             rest.append(arg)
     if opts["block"] not in BLOCKS:
         raise C.ConfigError(f"block={opts['block']!r} is not one of {list(BLOCKS)}")
     if not 1 <= opts["seeds"] <= len(C.SEED_LABELS):
         raise C.ConfigError(f"seeds must be 1..{len(C.SEED_LABELS)}")
+    if not 0 <= opts["seed_set"] <= 99:
+        raise C.ConfigError("seed_set must be 0..99")
     if opts["episodes"] < 1:
         raise C.ConfigError("episodes must be >= 1")
     opts["out"] = opts["out"] or os.path.join("runs", "study-" + opts["block"])
@@ -133,13 +152,16 @@ def parse(argv: list[str]) -> tuple[dict, list[str]]:
 
 
 def _selected(opts: dict) -> tuple[Program, ...]:
-    return programs(BLOCKS[opts["block"]], opts["settings"], opts["programs"])
+    """The programs a study command runs; a seed set k >= 1 names them <name>-set<k>."""
+    sel = programs(BLOCKS[opts["block"]], opts["settings"], opts["programs"])
+    k = opts.get("seed_set", 0)
+    return tuple(p._replace(name=f"{p.name}-set{k}") for p in sel) if k else sel
 
 
 def program_args(opts: dict, p: Program, overrides: list[str]) -> list[str]:
     """train.py arguments of one program of the block."""
     b = BLOCKS[opts["block"]]
-    seeds = C.SEED_LABELS[: p.seeds or opts["seeds"]]
+    seeds = C.seed_labels(opts["seed_set"], p.seeds or opts["seeds"])
     # model=study unless the overrides name another preset (the CPU protocol: model=cpu).
     preset = [] if any(a.startswith("model=") for a in overrides) else ["model=study"]
     args = [
@@ -199,31 +221,38 @@ def run(opts: dict, overrides: list[str]) -> dict:
     have_random = any(map(evaluated, os.listdir(out)))
     for p in _selected(opts):
         d = os.path.join(out, p.name)
-        if evaluated(p.name):
-            print(f"[study] {p.name}: evaluated already, skipped", flush=True)
-            continue
-        resume = os.path.exists(os.path.join(d, io.CHECKPOINT))
-        argv = [f"resume={d}"] if resume else program_args(opts, p, overrides)
-        print(f"[study] {p.name}: {'resume' if resume else 'train'} {' '.join(argv)}")
-        t0 = time.time()
-        trainer.train(trainer.resolve(argv))
-        t1 = time.time()
-        info = eval_run.evaluate_run(
-            d, opts["episodes"], random_baseline=not have_random
-        )
-        have_random = True
         rec = log["programs"].setdefault(p.name, {})
-        rec.update(
-            args=argv,
-            train_seconds=rec.get("train_seconds", 0.0) + t1 - t0,
-            eval_seconds=time.time() - t1,
-            agents=info["agents"],
-            convergence=convergence(d, TARGETS.get(b.env)),
-        )
-        _write_json(log_path, log)
-        print(f"[study] {p.name}: {t1 - t0:.0f} s train, {time.time() - t1:.0f} s eval")
+        if evaluated(p.name):
+            print(f"[study] {p.name}: evaluated already", flush=True)
+        else:
+            resume = os.path.exists(os.path.join(d, io.CHECKPOINT))
+            argv = [f"resume={d}"] if resume else program_args(opts, p, overrides)
+            print(
+                f"[study] {p.name}: {'resume' if resume else 'train'} {' '.join(argv)}"
+            )
+            t0 = time.time()
+            trainer.train(trainer.resolve(argv))
+            t1 = time.time()
+            info = eval_run.evaluate_run(
+                d, opts["episodes"], random_baseline=not have_random
+            )
+            have_random = True
+            rec.update(
+                args=argv,
+                train_seconds=rec.get("train_seconds", 0.0) + t1 - t0,
+                eval_seconds=time.time() - t1,
+                agents=info["agents"],
+                convergence=convergence(d, TARGETS.get(b.env)),
+            )
+            _write_json(log_path, log)
+            print(
+                f"[study] {p.name}: {t1 - t0:.0f} s train, {time.time() - t1:.0f} s eval"
+            )
+        if _extras(opts, p, d, rec):
+            _write_json(log_path, log)
         if opts["keep"]:
             keep(d, os.path.join(opts["keep"], p.name))
+            keep_dreams(d, os.path.join(opts["keep"], p.name))
             keep(out, opts["keep"], ("study.json",))
     # The report covers every evaluated program in out (slices run earlier too).
     dirs = [os.path.join(out, n) for n in sorted(os.listdir(out)) if evaluated(n)]
@@ -246,7 +275,68 @@ def run(opts: dict, overrides: list[str]) -> dict:
     return log
 
 
-def keep(src: str, dst: str, names=("config.json", "eval.jsonl", "metrics.jsonl")):
+def _extras(opts: dict, p: Program, d: str, rec: dict) -> bool:
+    """After evaluation, as asked: the context inferred (infer=true) and the dream panels
+    (dreams=true, pixel programs) of a program whose agents read the context; each step
+    is skipped when its file exists. True if anything ran."""
+    from mjx_dreamer import infer_eval
+
+    ran = False
+    if p.mode not in infer_eval.MODES:
+        return ran
+    if opts["infer"] and not os.path.exists(os.path.join(d, infer_eval.INFER_FILE)):
+        t0 = time.time()
+        info = infer_eval.evaluate_inferred(d, episodes=opts["episodes"])
+        rec["infer_seconds"] = time.time() - t0
+        print(f"[study] {p.name}: context inferred ({info['candidates']} candidates)")
+        ran = True
+    pixels = BLOCKS[opts["block"]].obs == "pixels"
+    dreams_json = os.path.join(d, DREAMS, "dreams.json")
+    if opts["dreams"] and pixels and not os.path.exists(dreams_json):
+        from mjx_dreamer import dreams
+
+        t0 = time.time()
+        agent = dream_agent(
+            C.from_dict(json.load(open(os.path.join(d, "config.json"))))
+        )
+        summary = dreams.dream_run(d, agent=agent, out=os.path.join(d, DREAMS))
+        rec["dreams"] = {"agent": agent, "seconds": time.time() - t0}
+        rec["dreams"] |= {k: summary[k] for k in ("setting", "seed", "checkpoint_step")}
+        print(f"[study] {p.name}: dreams of agent {agent} -> {summary['out']}")
+        ran = True
+    return ran
+
+
+DREAMS = (
+    "dreams"  # a program's dream panels (dream.py's defaults: 0.1 m and 1.0 m poles)
+)
+
+
+def dream_agent(cfg: C.Config) -> int:
+    """The agent whose dreams a pixel program shows: the first trained with the dreams'
+    context dim (the last, CartPole's pole length) varied, else the first."""
+    from mjx_dreamer.specs import agent_specs
+
+    varied = ("single_1", "dual")  # the settings that vary the last of the two dims
+    specs = agent_specs(cfg)
+    return next((i for i, s in enumerate(specs) if s.setting in varied), 0)
+
+
+def keep_dreams(src: str, dst: str) -> None:
+    """Copy a program's dream panels (PNG strips and dreams.json, no GIFs) to dst."""
+    d = os.path.join(src, DREAMS)
+    if not os.path.isdir(d):
+        return
+    os.makedirs(os.path.join(dst, DREAMS), exist_ok=True)
+    for name in sorted(os.listdir(d)):
+        if name.endswith((".png", ".json")):
+            shutil.copy(os.path.join(d, name), os.path.join(dst, DREAMS, name))
+
+
+KEPT = ("config.json", "eval.jsonl", "metrics.jsonl", "infer.jsonl")
+
+
+def keep(src: str, dst: str, names=KEPT):
     """Copy a run's small result files to dst, the .jsonl ones gzipped (no checkpoint)."""
     os.makedirs(dst, exist_ok=True)
     for name in names:

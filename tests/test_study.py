@@ -76,6 +76,14 @@ def test_a_slice_restricts_each_program_to_the_settings_and_names_it_so():
         (["settings=single_2"], "not in this block's settings"),
         (["settings=experts"], "not in this block's settings"),  # Walker's only
         (["programs=cRSSM"], "not in this block's programs"),
+        (["infer=maybe"], "not a bool"),
+        # keys each program of the block sets itself
+        (["mode=hidden"], "mode= is the block's to set"),
+        (["setting=dual"], "setting= is the block's to set"),
+        (["env=walker"], "env= is the block's to set"),
+        (["obs=pixels"], "obs= is the block's to set"),
+        (["run_dir=runs/x"], "run_dir= is the block's to set"),
+        (["resume=runs/x"], "resume= is the block's to set"),
     ],
 )
 def test_bad_study_arguments_are_refused(argv, needle):
@@ -129,6 +137,41 @@ def test_convergence_of_an_experts_program_follows_the_agent_order(tmp_path):
     assert dream._parse([str(tmp_path), "agent=39"])[1]["agent"] == 39
     with pytest.raises(ValueError, match="out of range .the run has 40"):
         dream._parse([str(tmp_path), "agent=40"])
+
+
+def test_a_second_seed_set_uses_labels_no_other_set_uses():
+    b = study.BLOCKS["cartpole-features"]
+    opts, _ = study.parse(["seed_set=1", "settings=dual", "out=/tmp/x"])
+    sel = study._selected(opts)
+    assert [p.name for p in sel] == [
+        "hidden-dual-set1",
+        "crssm-dual-set1",
+        "concat-dual-set1",
+    ]
+    cfg = C.parse(study.program_args(opts, sel[1], []))
+    assert cfg.run_dir == "/tmp/x/crssm-dual-set1" and cfg.mode == "crssm"
+    assert cfg.seeds == tuple(10_000 + i for i in range(10))
+    sets = [set(C.seed_labels(k, 10)) for k in range(4)]
+    assert all(not (a & b) for i, a in enumerate(sets) for b in sets[i + 1 :])
+    assert C.seed_labels(0, 10) == C.SEED_LABELS
+    assert [C.seed_set_of(s) for s in (1337, 10_003, 20_009, 20_010, 5)] == [
+        0,
+        1,
+        2,
+        None,
+        None,
+    ]
+    assert study.programs(b, "dual")[0].name == "hidden-dual"  # set 0 keeps its names
+    with pytest.raises(C.ConfigError, match="seed_set must be"):
+        study.parse(["seed_set=-1"])
+
+
+def test_dreams_show_the_first_agent_trained_on_varied_pole_lengths():
+    parse = lambda *a: C.parse(["env=cartpole", "obs=pixels", "mode=crssm", *a])
+    assert study.dream_agent(parse("setting=single_0,single_1,dual", "seeds=0,42")) == 2
+    assert study.dream_agent(parse("setting=dual", "seeds=0,42")) == 0
+    assert study.dream_agent(parse("setting=single_0,dual", "seeds=0,42")) == 2
+    assert study.dream_agent(parse("setting=single_0", "seeds=0")) == 0
 
 
 def _comparison(method, scores, region):
