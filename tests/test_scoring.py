@@ -1,5 +1,7 @@
 """Scoring protocol (docs/method.md 10) on hand-worked examples; numpy + rliable only."""
 
+import collections
+
 import numpy as np
 import pytest
 import scipy.stats
@@ -7,6 +9,7 @@ from rliable import library as rly
 from rliable import metrics
 
 from envs.base import ContextSpace
+from mjx_dreamer import bootstrap as bs
 from mjx_dreamer import scoring as sc
 
 # Direct rliable calls below: arch's "random_state is deprecated" is not ours.
@@ -298,3 +301,80 @@ def test_aggregate_matrix_concat_and_seed_drop():
     assert agg.shape == (9, 5) and 24.0 not in agg[:, 0] and np.all(agg[:, 3:] == 1)
     assert sc.aggregate_matrix([ten, nine]).shape == (9, 5)  # cut to fewest runs
     assert sc.seed_sort([3, 2102, 0, 99, 42]) == [0, 42, 2102, 3, 99]
+
+
+# ------------------------------------------------- seed-level (cluster) bootstrap
+def _pct(boot):
+    return tuple(np.percentile(boot, [2.5, 97.5]))
+
+
+def test_seed_bootstrap_resamples_whole_rows_from_its_own_stream():
+    rng = np.random.default_rng(4)
+    x, y = rng.normal(size=(6, 9)), rng.normal(0.5, 1, size=(4, 9))
+    x[2, 3] = y[1, 3]  # a tie counts 1/2
+    state = np.random.get_state()
+    got = {
+        "iqm": bs.seed_iqm_ci(x, 200, 3),
+        "diff": bs.seed_iqm_diff_ci(x, y, 200, 3),
+        "strat": bs.stratified_iqm_diff_ci(x, y, 200, 3),
+        "poi": bs.seed_poi_ci(x, y, 200, 3),
+    }
+    assert all(
+        np.array_equal(a, b) for a, b in zip(state, np.random.get_state(), strict=True)
+    )
+    # The same draws by hand: default_rng(seed), x's indices first, one loop per rep.
+    r = np.random.default_rng(3)
+    ix = r.integers(0, 6, (200, 6))
+    want = [sc.iqm(x[i]) for i in ix]
+    assert got["iqm"] == pytest.approx((sc.iqm(x), *_pct(want)))
+    iy = r.integers(0, 4, (200, 4))
+    want = [sc.iqm(x[i]) - sc.iqm(y[j]) for i, j in zip(ix, iy, strict=True)]
+    assert got["diff"] == pytest.approx((sc.iqm(x) - sc.iqm(y), *_pct(want)))
+    want = [sc.mann_whitney(x[i], y[j]).mean() for i, j in zip(ix, iy, strict=True)]
+    poi = sc.probability_of_improvement(x, y)
+    assert got["poi"] == pytest.approx((poi, *_pct(want)))
+    r = np.random.default_rng(3)  # stratified: rows drawn per context
+    sx, sy = r.integers(0, 6, (200, 6, 9)), r.integers(0, 4, (200, 4, 9))
+    col = lambda m, i: np.take_along_axis(m, i, 0)
+    want = [sc.iqm(col(x, i)) - sc.iqm(col(y, j)) for i, j in zip(sx, sy, strict=True)]
+    assert got["strat"] == pytest.approx((sc.iqm(x) - sc.iqm(y), *_pct(want)))
+    one = bs.seed_iqm_ci(x[:1], 50)
+    assert one[0] == one[1] == one[2]  # one seed: no spread
+
+
+def test_vectorised_stratified_interval_is_rliables():
+    x = np.random.default_rng(5).normal(size=(6, 15))
+    _, lo, hi = sc.iqm_ci({"x": x}, reps=2000, seed=1)["x"]
+    p, vlo, vhi = bs.stratified_iqm_ci(x, 2000, 1)  # other draws, same scheme
+    assert p == pytest.approx(sc.iqm(x))
+    assert abs(vlo - lo) < 0.1 * (hi - lo) and abs(vhi - hi) < 0.1 * (hi - lo)
+
+
+def test_seed_level_interval_covers_the_truth_when_seeds_differ():
+    # score[s, k] = mu + seed effect [s] + context noise [s, k], both normal: each
+    # matrix is symmetric about mu, so the IQM estimates mu exactly (and a difference
+    # of two IQMs mu_x - mu_y); P(X > Y) = Phi(d / sd(x - y)) for independent agents.
+    # The seed effect (sd 0.1) dwarfs the noise mean's (0.1 / sqrt(20)), which the
+    # stratified scheme mistakes for independent runs. Measured (numpy 2.4): seed-level
+    # 0.905 / 0.95 / 0.93, stratified 0.445 / 0.51; resampling cells (not rows): 0.475.
+    rng, n, reps = np.random.default_rng(2024), 200, 300
+    mu_x, mu_y, sd = 0.7, 0.6, 0.1
+    poi = scipy.stats.norm.cdf((mu_x - mu_y) / np.sqrt(4 * sd**2))
+    hits = collections.Counter()
+    for i in range(n):
+        x, y = (
+            m + rng.normal(0, sd, (10, 1)) + rng.normal(0, sd, (10, 20))
+            for m in (mu_x, mu_y)
+        )
+        cis = {
+            "seed": (bs.seed_iqm_ci(x, reps, i), mu_x),
+            "stratified": (bs.stratified_iqm_ci(x, reps, i), mu_x),
+            "seed diff": (bs.seed_iqm_diff_ci(x, y, reps, i), mu_x - mu_y),
+            "stratified diff": (bs.stratified_iqm_diff_ci(x, y, reps, i), mu_x - mu_y),
+            "seed poi": (bs.seed_poi_ci(x, y, reps, i), poi),
+        }
+        hits.update(k for k, ((_, lo, hi), t) in cis.items() if lo <= t <= hi)
+    cover = {k: hits[k] / n for k in cis}
+    for k in ("seed", "seed diff", "seed poi"):
+        assert 0.85 <= cover[k] <= 0.99, cover
+    assert cover["stratified"] < 0.75 and cover["stratified diff"] < 0.75, cover
