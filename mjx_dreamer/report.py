@@ -166,10 +166,15 @@ def _js(x):
 
 
 def _ci(v: dict | None, key: str = "iqm", lo: str = "lo", hi: str = "hi", star=False):
-    """'point [lo, hi]' with 3 decimals (n/a when missing)."""
+    """'point [lo, hi] {seed_lo, seed_hi}' with 3 decimals (n/a when missing); the
+    seed-level part where v has the matching keys (lo "x_lo" -> "x_seed_lo")."""
     if v is None:
         return "n/a"
-    return f"{v[key]:.3f}{'*' if star else ''} [{v[lo]:.3f}, {v[hi]:.3f}]"
+    text = f"{v[key]:.3f}{'*' if star else ''} [{v[lo]:.3f}, {v[hi]:.3f}]"
+    s_lo, s_hi = lo[:-2] + "seed_lo", hi[:-2] + "seed_hi"
+    if s_lo in v:
+        text += f" {{{v[s_lo]:.3f}, {v[s_hi]:.3f}}}"
+    return text
 
 
 def _max_expert_rows(env: str, space) -> list[dict]:
@@ -327,6 +332,7 @@ def build_report(
     meta = dict(files=files, rows=read, reps=reps, seed=seed, tie=tie, expert=expert)
     meta |= dict(policy=policy, drop_seed_index=drop_seed_index, raw=raw)
     meta["ci"] = "stratified bootstrap 95% percentile interval (rliable)"
+    meta["seed_ci"] = "seed-level bootstrap 95% percentile interval (whole agents)"
     out = dict(meta=meta, notes=notes, experts=experts)
     out |= sc.summarize(comps, reps, seed, drop_seed_index)
     for ex in experts.values():
@@ -400,6 +406,9 @@ def _write_tables(out_dir: str, out: dict, comps: dict) -> None:
     def per_poi(e, o, s, m, r):
         return _ci(poi.get((e, o, s, r, m)), "poi")
 
+    def per_diff(e, o, s, m, r):
+        return _ci(poi.get((e, o, s, r, m)), "diff", "diff_lo", "diff_hi")
+
     ref, ref_title = paper_reference(comps)
 
     def paper(*k):
@@ -409,7 +418,10 @@ def _write_tables(out_dir: str, out: dict, comps: dict) -> None:
     for rec in csv:
         for e, o, r in cols:
             v, col = cells.get((e, o, rec["setting"], rec["method"], r)), f"{e}-{o} {r}"
-            for suffix, key in (("", "iqm"), (" lo", "lo"), (" hi", "hi")):
+            for suffix, key in (
+                *(("", "iqm"), (" lo", "lo"), (" hi", "hi")),
+                *((" seed lo", "seed_lo"), (" seed hi", "seed_hi")),
+            ):
                 rec[col + suffix] = None if v is None else v[key]
     pd.DataFrame(csv).to_csv(os.path.join(out_dir, "table.csv"), index=False)
     head = ["setting", "method"] + [f"{e}-{o} {r}" for e, o, r in cols]
@@ -420,8 +432,12 @@ def _write_tables(out_dir: str, out: dict, comps: dict) -> None:
     md = [
         "# Zero-shot evaluation report",
         "",
-        f"IQM of {kind}. CI: {meta['ci']}, {meta['reps']} replicates, bootstrap "
-        f"seed {meta['seed']} per cell. Policy `{meta['policy']}`; nearest-expert "
+        f"IQM of {kind}. Intervals: 95% percentile bootstrap, {meta['reps']} "
+        f"replicates, bootstrap seed {meta['seed']} per cell; `[lo, hi]` stratified "
+        "(rliable, the paper's: seeds resampled within each context), `{lo, hi}` "
+        "seed-level (each seed resampled whole, with all its contexts' scores, as "
+        "one agent produced them; docs/method.md 10.6). "
+        f"Policy `{meta['policy']}`; nearest-expert "
         f"ties -> `{meta['tie']}` expert in the fixed order of docs/method.md 10.5. "
         f"Aggregate drop_seed_index: {meta['drop_seed_index']} (authors' like-for-like "
         "quirk when set). `*` = best IQM in the column within a setting. "
@@ -439,6 +455,10 @@ def _write_tables(out_dir: str, out: dict, comps: dict) -> None:
         "",
         *_md_table(["setting", "Y"] + head[2:], layout(rivals, per_poi)),
         "",
+        "## IQM(cRSSM) - IQM(Y) [95% CI] per setting (the same runs as the POI)",
+        "",
+        *_md_table(["setting", "Y"] + head[2:], layout(rivals, per_diff)),
+        "",
         "## Aggregate over envs x settings (paper Fig. 3)",
         "",
     ]
@@ -450,9 +470,11 @@ def _write_tables(out_dir: str, out: dict, comps: dict) -> None:
     head = ["obs", "region", "method", "IQM", "optimality gap", "runs x contexts"]
     md += _md_table(head, body) + ["", "## Aggregate P(cRSSM > Y) [95% CI]", ""]
     body = [
-        [p["obs"], p["region"], p["vs"], _ci(p, "poi")] for p in out["aggregate_poi"]
+        [p["obs"], p["region"], p["vs"], _ci(p, "poi")]
+        + [_ci(p, "diff", "diff_lo", "diff_hi")]
+        for p in out["aggregate_poi"]
     ]
-    md += _md_table(["obs", "region", "Y", "POI"], body)
+    md += _md_table(["obs", "region", "Y", "POI", "IQM(cRSSM) - IQM(Y)"], body)
     md += ["", "## Runs per (env, obs, setting, method)", ""]
     body = [
         [*k, ",".join(map(str, c.seeds)), ",".join(map(str, sorted(set(c.steps))))]

@@ -1,8 +1,10 @@
 """Expert-normalised scores, IQM, stratified-bootstrap CIs and POI (docs/method.md 10).
 
-Pure numpy on host plus thin wrappers around rliable. Contexts are matched by value
-after rounding to 6 significant digits (``snap``), so float32 round trips (7.3499999
-vs 7.35) neither break grid matching nor turn exact midpoint ties into near-ties.
+Pure numpy on host plus thin wrappers around rliable; ``summarize`` puts the seed-level
+(whole-agent) intervals of mjx_dreamer/bootstrap.py beside rliable's. Contexts are
+matched by value after rounding to 6 significant digits (``snap``), so float32 round
+trips (7.3499999 vs 7.35) neither break grid matching nor turn exact midpoint ties into
+near-ties.
 
 rliable 1.2.0 draws its bootstrap indices from the *global* ``np.random`` (its
 ``random_state`` argument only reaches arch), so ``_rly`` seeds the global RNG per call
@@ -21,6 +23,7 @@ import numpy as np
 from rliable import library as rly
 from rliable import metrics
 
+from mjx_dreamer import bootstrap as bs
 from mjx_dreamer.config import RANDOM_SEEDS
 
 METHODS = ("default", "hidden", "concat", "crssm")
@@ -344,6 +347,13 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
     return float(metrics.probability_of_improvement(np.asarray(x), np.asarray(y)))
 
 
+def cut(x, y, truncate: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """x [N, K], y [M, K] as float64, with truncate both cut to their first min(N, M) rows."""
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    n = min(len(x), len(y)) if truncate else None
+    return x[:n], y[:n]
+
+
 def poi_ci(
     pairs: dict[str, tuple[np.ndarray, np.ndarray]],
     reps: int = 2000,
@@ -357,10 +367,7 @@ def poi_ci(
     """
     out = {}
     for name, (x, y) in pairs.items():
-        x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
-        if truncate:
-            n = min(len(x), len(y))
-            x, y = x[:n], y[:n]
+        x, y = cut(x, y, truncate)
         _, ci = _rly(
             {name: (x, y)},
             lambda a, b: np.array([mann_whitney(a, b).mean()]),
@@ -392,22 +399,40 @@ def aggregate_matrix(
 
 
 def _summary(x: np.ndarray, reps: int, seed: int) -> dict:
-    """IQM and optimality gap with CIs of one score matrix [S, K]."""
+    """IQM and optimality gap with CIs of one score matrix [S, K]: lo/hi stratified
+    (rliable), seed_lo/seed_hi seed-level (whole agents resampled)."""
     e = interval_estimates({"x": x}, reps=reps, seed=seed)["x"]
     names = ("iqm", "lo", "hi", "og", "og_lo", "og_hi")
     rec = dict(zip(names, (*e["iqm"], *e["og"]), strict=True))
+    _, rec["seed_lo"], rec["seed_hi"] = bs.seed_iqm_ci(x, reps, seed)
     return rec | dict(runs=len(x), contexts=x.shape[1])
 
 
 def _poi_records(
     mats: dict, reps: int, seed: int, truncate: bool, **tags
 ) -> list[dict]:
-    """POI of cRSSM over every other method in {method: [S, K]}."""
+    """POI and IQM difference of cRSSM over every other method in {method: [S, K]}.
+
+    poi/lo/hi: rliable (stratified); seed_lo/seed_hi: seed-level. diff = IQM(cRSSM) -
+    IQM(other) of the same (truncated) matrices, diff_lo/diff_hi from the stratified
+    scheme (bootstrap.stratified_iqm_diff_ci), diff_seed_lo/diff_seed_hi seed-level.
+    """
     if "crssm" not in mats:
         return []
     pairs = {m: (mats["crssm"], x) for m, x in mats.items() if m != "crssm"}
     est = poi_ci(pairs, reps, seed, truncate)
-    return [dict(tags, vs=m, poi=p, lo=lo, hi=hi) for m, (p, lo, hi) in est.items()]
+    out = []
+    for m, (p, lo, hi) in est.items():
+        x, y = cut(*pairs[m], truncate)
+        _, s_lo, s_hi = bs.seed_poi_ci(x, y, reps, seed)
+        d, d_lo, d_hi = bs.stratified_iqm_diff_ci(x, y, reps, seed)
+        _, ds_lo, ds_hi = bs.seed_iqm_diff_ci(x, y, reps, seed)
+        out.append(
+            dict(tags, vs=m, poi=p, lo=lo, hi=hi, seed_lo=s_lo, seed_hi=s_hi)
+            | dict(diff=d, diff_lo=d_lo, diff_hi=d_hi)
+            | dict(diff_seed_lo=ds_lo, diff_seed_hi=ds_hi)
+        )
+    return out
 
 
 def summarize(
@@ -417,6 +442,11 @@ def summarize(
     drop_seed_index: int | None = None,
 ) -> dict[str, list[dict]]:
     """{(env, obs, setting, method): Comparison} -> records: cells, poi, aggregate(_poi).
+
+    Every interval comes twice: lo/hi from rliable's stratified bootstrap (the paper's)
+    and seed_lo/seed_hi from the seed-level one (bootstrap.py). A row of an aggregate
+    matrix joins the blocks' runs at one seed position (for the default method one
+    agent scored in every setting), so the seed-level bootstrap resamples it whole.
 
     Per-setting POI truncates to the smaller run count; the aggregate (per obs and
     region over all envs x settings, envs without experts left out unless all lack

@@ -118,9 +118,12 @@ def write_runs(
 
 
 def _parse(cell):
+    """'point [lo, hi] {seed_lo, seed_hi}' -> the five numbers."""
     point, ci = cell.replace("*", "").split(" [")
-    lo, hi = ci.rstrip("]").split(", ")
-    return float(point), float(lo), float(hi)
+    ci, seed_ci = ci.split("] {")
+    lo, hi = ci.split(", ")
+    seed_lo, seed_hi = seed_ci.rstrip("}").split(", ")
+    return tuple(map(float, (point, lo, hi, seed_lo, seed_hi)))
 
 
 def _md_table(text, title):
@@ -180,10 +183,29 @@ def test_build_report(tmp_path):
                 assert cell == "–"
                 continue
             c = cells[(e, o, s, m, r)]
-            assert _parse(cell) == tuple(round(c[k], 3) for k in ("iqm", "lo", "hi"))
+            keys = ("iqm", "lo", "hi", "seed_lo", "seed_hi")
+            assert _parse(cell) == tuple(round(c[k], 3) for k in keys)
             assert crow[col] == pytest.approx(c["iqm"])
             assert crow[col + " lo"] == pytest.approx(c["lo"])
+            assert crow[col + " seed hi"] == pytest.approx(c["seed_hi"])
             assert c["lo"] <= c["iqm"] <= c["hi"]
+            assert c["seed_lo"] <= c["iqm"] <= c["seed_hi"]
+    # Every POI record carries both intervals and the IQM difference of its runs.
+    assert "`{lo, hi}` seed-level" in md and "Policy `sampled`" in md
+    for p in scores["poi"] + scores["aggregate_poi"]:
+        assert p["seed_lo"] <= p["seed_hi"] and p["diff_lo"] <= p["diff_hi"]
+        assert p["diff_seed_lo"] <= p["diff_seed_hi"]
+    where = ("walker", "features", "dual", "E")
+    poi = {tuple(p[k] for k in report._POI_KEYS): p for p in scores["poi"]}
+    p = poi[(*where, "default")]
+    best, base = cells[(*where[:3], "crssm", "E")], cells[(*where[:3], "default", "E")]
+    assert p["diff"] == pytest.approx(best["iqm"] - base["iqm"])  # 3 runs each
+    title = "IQM(cRSSM) - IQM(Y) [95% CI] per setting (the same runs as the POI)"
+    _, diffs = _md_table(md, title)
+    row = next(r for r in diffs if r[:2] == ["dual", "default"])
+    got = _parse(row[2 + cols.index("walker-features E")])
+    keys = ("diff", "diff_lo", "diff_hi", "diff_seed_lo", "diff_seed_hi")
+    assert got == tuple(round(p[k], 3) for k in keys)
     # Synthetic ordering: cRSSM > concat > hidden > default on the E region.
     for e in ("cartpole", "walker"):
         e_iqm = [cells[(e, "features", "dual", m, "E")]["iqm"] for m in QUALITY]
