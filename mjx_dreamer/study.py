@@ -17,8 +17,6 @@ import shutil
 import time
 from typing import NamedTuple
 
-import numpy as np
-
 from mjx_dreamer import config as C
 
 SETTINGS = "single_0,single_1,dual"
@@ -208,7 +206,7 @@ def convergence(run_dir: str, target: float | None) -> list[dict]:
 
 def run(opts: dict, overrides: list[str]) -> dict:
     """Train, evaluate (writing eval.jsonl per program) and report one block."""
-    from mjx_dreamer import eval_run, io, trainer
+    from mjx_dreamer import claims, eval_run, io, trainer
 
     out, b = opts["out"], BLOCKS[opts["block"]]
     os.makedirs(out, exist_ok=True)
@@ -266,7 +264,10 @@ def run(opts: dict, overrides: list[str]) -> dict:
     if report.main([*dirs, f"expert={b.expert}", f"out={rep}"]) != 0:
         raise ValueError(f"the report refused the runs in {out} (its error is above)")
     with open(os.path.join(rep, "scores.json")) as f:
-        text = claims_markdown(claims(json.load(f)))
+        scores = json.load(f)
+    sets = claims.split_sets(scores)  # verdicts per disjoint seed set as well
+    rows = claims.claims(scores, sets=sets if len(sets) > 1 else ())
+    text = claims.claims_markdown(rows)
     io.atomic_write(os.path.join(rep, "claims.md"), text.encode())
     print(f"[study] claims: {os.path.join(rep, 'claims.md')}")
     if opts["keep"]:
@@ -351,76 +352,6 @@ def keep(src: str, dst: str, names=KEPT):
                 shutil.copyfileobj(f, g)
         else:
             shutil.copy(path, os.path.join(dst, name))
-
-
-# The paper's headline claims as (claim, method X, method Y): X beats Y where
-# P(X > Y) has its 95% CI above 1/2.
-CLAIMS = (
-    ("hidden > default: training on many contexts helps", "hidden", "default"),
-    ("explicit conditioning helps: concat > hidden", "concat", "hidden"),
-    ("explicit conditioning helps: cRSSM > hidden", "crssm", "hidden"),
-    ("cRSSM > concat", "crssm", "concat"),
-    ("cRSSM > default", "crssm", "default"),
-)
-
-
-def claims(scores: dict, reps: int = 2000) -> list[dict]:
-    """Per claim, setting and region: P(X > Y) [95% CI] from a report's scores.json."""
-    from mjx_dreamer import scoring as sc
-
-    mats = {}  # (env, obs, setting, method, region) -> scores [S, K]
-    for c in scores["comparisons"]:
-        region = np.asarray(c["region"])
-        for r in sc.REGIONS:
-            x = np.asarray(c["scores"], np.float64)[:, region == r]
-            if x.size:
-                mats[(c["env"], c["obs"], c["setting"], c["method"], r)] = x
-    out = []
-    for name, x, y in CLAIMS:
-        for (e, o, s, m, r), a in mats.items():
-            if m != x or (e, o, s, y, r) not in mats:
-                continue
-            pairs = {"p": (a, mats[(e, o, s, y, r)])}
-            p, lo, hi = sc.poi_ci(pairs, reps, 0, truncate=True)["p"]
-            n = min(len(a), len(mats[(e, o, s, y, r)]))  # seeds compared
-            verdict = "holds" if lo > 0.5 else "reversed" if hi < 0.5 else "unresolved"
-            if n < 3:  # a bootstrap over fewer seeds has no spread to speak of
-                verdict = "too few seeds"
-            out.append(
-                dict(
-                    claim=name,
-                    env=e,
-                    obs=o,
-                    setting=s,
-                    region=r,
-                    poi=p,
-                    lo=lo,
-                    hi=hi,
-                    seeds=n,
-                    verdict=verdict,
-                )
-            )
-    return out
-
-
-def claims_markdown(rows: list[dict]) -> str:
-    """The claims table: holds (CI above 1/2), reversed (below) or unresolved."""
-    lines = [
-        "# The paper's headline claims at this scale",
-        "",
-        "P(X > Y): probability of improvement over seeds x contexts (rliable), 95%",
-        "stratified-bootstrap CI; *holds* if the CI lies above 1/2, *reversed* if below.",
-        "",
-        "| claim | env-obs | setting | region | seeds | P(X > Y) [95% CI] | verdict |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['claim']} | {r['env']}-{r['obs']} | {r['setting']} | {r['region']} "
-            f"| {r['seeds']} "
-            f"| {r['poi']:.2f} [{r['lo']:.2f}, {r['hi']:.2f}] | {r['verdict']} |"
-        )
-    return "\n".join(lines) + "\n"
 
 
 def _device() -> dict:

@@ -5,7 +5,6 @@ import json
 import os
 import sys
 
-import numpy as np
 import pytest
 from conftest import run_cli
 
@@ -172,43 +171,6 @@ def test_dreams_show_the_first_agent_trained_on_varied_pole_lengths():
     assert study.dream_agent(parse("setting=dual", "seeds=0,42")) == 0
     assert study.dream_agent(parse("setting=single_0,dual", "seeds=0,42")) == 2
     assert study.dream_agent(parse("setting=single_0", "seeds=0")) == 0
-
-
-def _comparison(method, scores, region):
-    return {
-        "env": "cartpole",
-        "obs": "features",
-        "setting": "dual",
-        "method": method,
-        "scores": scores,
-        "region": region,
-    }
-
-
-def test_claims_verdicts_follow_the_poi_interval():
-    rng = np.random.default_rng(0)
-    region = ["I"] * 6 + ["E"] * 6
-    good = rng.uniform(0.8, 1.0, (5, 12))
-    bad = rng.uniform(0.0, 0.2, (5, 12))
-    same = rng.uniform(0.0, 1.0, (5, 12))
-    scores = {
-        "comparisons": [
-            _comparison("hidden", good.tolist(), region),  # hidden > default: holds
-            _comparison("default", bad.tolist(), region),
-            _comparison("concat", bad.tolist(), region),  # concat > hidden: reversed
-            _comparison("crssm", same.tolist(), region),
-        ]
-    }
-    got = {
-        (r["claim"].split(":")[-1].strip(), r["region"]): r
-        for r in study.claims(scores, 200)
-    }
-    assert got[("training on many contexts helps", "I")]["verdict"] == "holds"
-    assert got[("concat > hidden", "E")]["verdict"] == "reversed"
-    assert got[("training on many contexts helps", "E")]["poi"] == pytest.approx(1.0)
-    assert all(r["seeds"] == 5 for r in got.values())
-    md = study.claims_markdown(list(got.values()))
-    assert md.count("| cartpole-features | dual |") == len(got)
 
 
 @pytest.mark.slow
