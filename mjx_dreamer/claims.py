@@ -11,6 +11,7 @@ again without them; several disjoint seed sets each get a verdict beside the poo
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -354,3 +355,15 @@ def _short(v: dict) -> str:
     if "poi" not in v:
         return v["verdict"]
     return f"{v['verdict']} ({v['poi']:.2f}, {v['seeds']} seeds)"
+
+
+def write(out_dir: str, scores: dict, reps: int = 2000, seed: int = 0) -> str:
+    """<out_dir>/claims.md from a report's scores (per seed set too when it holds
+    several) -> its path."""
+    from mjx_dreamer import io
+
+    sets = split_sets(scores)
+    rows = claims(scores, reps, sets=sets if len(sets) > 1 else (), seed=seed)
+    path = os.path.join(out_dir, "claims.md")
+    io.atomic_write(path, claims_markdown(rows).encode())
+    return path

@@ -21,13 +21,13 @@ from collections import defaultdict
 
 import numpy as np
 
-from mjx_dreamer import report_infer
+from mjx_dreamer import claims, report_infer
 from mjx_dreamer import report_plots as plots
 from mjx_dreamer import scoring as sc
 
 ENVS, OBS = ("cartpole", "walker"), ("features", "pixels")
 HELP = """report keys (default):
-  out=report           output directory: table.md, table.csv, scores.json, *.png
+  out=report           output directory: table.md, table.csv, scores.json, claims.md, *.png
   reps=2000            bootstrap replicates of each 95% CI
   seed=0               bootstrap seed (the evaluation seed is eval.py's seed=)
   tie=first            first | last: the expert a nearest-expert tie goes to
@@ -561,6 +561,9 @@ def main(argv: list[str] | None = None) -> int:
         if "WARNING" in note:
             print(note.replace("WARNING ", "warning: ", 1), file=sys.stderr)
     print(f"report: {kw['out_dir']}/table.md ({len(out['cells'])} cells)")
+    with open(os.path.join(kw["out_dir"], "scores.json")) as f:
+        path = claims.write(kw["out_dir"], json.load(f), kw["reps"], kw["seed"])
+    print(f"claims: {path}")
     return 0
 
 

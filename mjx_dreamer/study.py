@@ -206,7 +206,7 @@ def convergence(run_dir: str, target: float | None) -> list[dict]:
 
 def run(opts: dict, overrides: list[str]) -> dict:
     """Train, evaluate (writing eval.jsonl per program) and report one block."""
-    from mjx_dreamer import claims, eval_run, io, trainer
+    from mjx_dreamer import eval_run, io, trainer
 
     out, b = opts["out"], BLOCKS[opts["block"]]
     os.makedirs(out, exist_ok=True)
@@ -263,13 +263,6 @@ def run(opts: dict, overrides: list[str]) -> dict:
         return log
     if report.main([*dirs, f"expert={b.expert}", f"out={rep}"]) != 0:
         raise ValueError(f"the report refused the runs in {out} (its error is above)")
-    with open(os.path.join(rep, "scores.json")) as f:
-        scores = json.load(f)
-    sets = claims.split_sets(scores)  # verdicts per disjoint seed set as well
-    rows = claims.claims(scores, sets=sets if len(sets) > 1 else ())
-    text = claims.claims_markdown(rows)
-    io.atomic_write(os.path.join(rep, "claims.md"), text.encode())
-    print(f"[study] claims: {os.path.join(rep, 'claims.md')}")
     if opts["keep"]:
         keep(out, opts["keep"], ("study.json",))
         shutil.copytree(rep, os.path.join(opts["keep"], "report"), dirs_exist_ok=True)

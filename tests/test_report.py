@@ -272,6 +272,14 @@ def test_aggregate_uses_the_same_settings_for_every_method(tmp_path):
     assert res["aggregate_poi"] and all(
         0.0 <= p["poi"] <= 1.0 for p in res["aggregate_poi"]
     )
+    # The report writes the claims beside its tables: cRSSM > default per setting
+    # and region of its runs (3 seeds each).
+    md = (out / "claims.md").read_text().split("## Claims")[1].split("\n## ")[0]
+    rows = [x for x in md.splitlines() if x.startswith("| cRSSM > default |")]
+    where = {tuple(c.strip() for c in x.split("|")[2:6]) for x in rows}
+    assert where == {
+        ("cartpole-features", s, r, "3") for s in ("single_0", "single_1") for r in "IE"
+    }
 
 
 def test_expert_max_normalises_by_the_maximum_return(tmp_path):
