@@ -60,18 +60,18 @@ def _context_values(spec: str, key: str, bounds, dim: int) -> None:
 
 def _parse(argv: list[str]) -> tuple[list[str], dict]:
     """(run dirs, options), every one checked before jax is imported."""
-    from mjx_dreamer import cli
+    from mjx_dreamer.cli import common
     from mjx_dreamer.config import CONTEXT_BOUNDS
-    from mjx_dreamer.specs import agent_specs
+    from mjx_dreamer.run.specs import agent_specs
 
-    dirs, opts = cli.parse_script_args(argv, KEYS, "dream.py")
+    dirs, opts = common.parse_script_args(argv, KEYS, "dream.py")
     post, steps = opts.get("post_steps", 5), opts.get("steps", 100)
     if post < 1 or steps <= post or opts.get("episodes", 2) < 1:
         raise ValueError("need post_steps >= 1, steps > post_steps and episodes >= 1")
     if opts.get("columns", 24) < 1:
         raise ValueError(f"columns must be >= 1, got {opts['columns']}")
     for d in dirs:
-        cfg = cli.read_run_config(d)
+        cfg = common.read_run_config(d)
         bounds = CONTEXT_BOUNDS[cfg.env.name]
         names = [b[0] for b in bounds]
         dim = opts.get("dim", "")
@@ -90,26 +90,29 @@ def _parse(argv: list[str]) -> tuple[list[str], dict]:
 
 
 def main(argv: list[str]) -> int:
-    from mjx_dreamer import cli, io
+    from mjx_dreamer.cli import common
+    from mjx_dreamer.run import checkpoint, files
 
     if any(a in ("-h", "--help", "help") for a in argv):
-        print("\n".join([__doc__.strip(), "", cli.EXIT_TEXT, cli.LOG_TEXT]))
-        return cli.OK
+        print("\n".join([__doc__.strip(), "", common.EXIT_TEXT, common.LOG_TEXT]))
+        return common.OK
     try:  # every input is checked before jax is imported
         dirs, opts = _parse(argv)
         for d in dirs:  # a damaged checkpoint is refused before anything is built
-            if os.path.exists(path := io.acting_file(d)):  # else load_run says why
-                io.verify_checked(path)
-    except (ValueError, OSError, io.CheckpointError) as e:
-        cli.error(e)
-        return cli.BAD_INPUT
-    cli.quiet_xla_log()
-    from mjx_dreamer.sharding import use_host_devices
+            if os.path.exists(
+                path := checkpoint.acting_file(d)
+            ):  # else load_run says why
+                files.verify_checked(path)
+    except (ValueError, OSError, files.CheckpointError) as e:
+        common.error(e)
+        return common.BAD_INPUT
+    common.quiet_xla_log()
+    from mjx_dreamer.run.sharding import use_host_devices
 
     use_host_devices()  # before jax starts: one XLA CPU device per core
-    from mjx_dreamer import dreams
+    from mjx_dreamer.analysis import dreams
 
-    io.enable_compile_cache()
+    files.enable_compile_cache()
 
     summaries = []
     for d in dirs:
@@ -118,19 +121,22 @@ def main(argv: list[str]) -> int:
             o["out"] = os.path.join(o["out"], os.path.basename(os.path.normpath(d)))
         try:
             summaries.append(dreams.dream_run(d, **o))
-        except (ValueError, io.CheckpointError) as e:  # refused by the run's own checks
-            cli.error(e)
-            return cli.BAD_INPUT
+        except (
+            ValueError,
+            files.CheckpointError,
+        ) as e:  # refused by the run's own checks
+            common.error(e)
+            return common.BAD_INPUT
         except OSError as e:  # e.g. out= cannot be written
-            cli.error(e)
-            return cli.FAILED
+            common.error(e)
+            return common.FAILED
         print(f"{d}: {len(summaries[-1]['pairs'])} pairs -> {summaries[-1]['out']}")
     print(dreams.table(summaries))
-    return cli.OK
+    return common.OK
 
 
 if __name__ == "__main__":
-    from mjx_dreamer.hostmem import use_fast_malloc
+    from mjx_dreamer.run.hostmem import use_fast_malloc
 
     use_fast_malloc()  # re-exec once with a caching malloc for XLA's CPU buffers
     sys.exit(main(sys.argv[1:]))

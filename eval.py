@@ -31,10 +31,10 @@ CONTEXT_SOURCES = ("given", "inferred")
 
 def _parse(argv: list[str]) -> tuple[list[str], dict]:
     """(run dirs, options), checked without jax: every dir holds a run and a checkpoint."""
-    from mjx_dreamer import cli
     from mjx_dreamer import config as C
+    from mjx_dreamer.cli import common
 
-    dirs, opts = cli.parse_script_args(argv, KEYS, "eval.py", prefix="eval.")
+    dirs, opts = common.parse_script_args(argv, KEYS, "eval.py", prefix="eval.")
     if opts.get("episodes", 50) < 1:
         raise C.ConfigError(f"episodes must be >= 1, got {opts['episodes']}")
     source = opts.get("context", "given")
@@ -43,52 +43,56 @@ def _parse(argv: list[str]) -> tuple[list[str], dict]:
     if source != "inferred" and any(k.startswith("infer_") for k in opts):
         raise C.ConfigError("infer_* options need context=inferred")
     for d in dirs:
-        cli.read_run_config(d)
+        common.read_run_config(d)
     return dirs, opts
 
 
 def help_text() -> str:
-    from mjx_dreamer import cli, report
+    from mjx_dreamer.analysis import report
+    from mjx_dreamer.cli import common
 
     return "\n".join(
-        [__doc__.strip(), "", report.HELP, "", cli.EXIT_TEXT, cli.LOG_TEXT]
+        [__doc__.strip(), "", report.HELP, "", common.EXIT_TEXT, common.LOG_TEXT]
     )
 
 
 def main(argv: list[str]) -> int:
-    from mjx_dreamer import cli, io
     from mjx_dreamer import config as C
+    from mjx_dreamer.cli import common
+    from mjx_dreamer.run import checkpoint, files
 
     if not argv:
         print(__doc__.strip().split("\n\n")[1], file=sys.stderr)
-        return cli.BAD_INPUT
+        return common.BAD_INPUT
     if argv[0] in ("-h", "--help", "help"):
         print(help_text())
-        return cli.OK
+        return common.OK
     if argv[0] == "report":
-        from mjx_dreamer import report
+        from mjx_dreamer.analysis import report
 
         return report.main(argv[1:])
     try:
         dirs, opts = _parse(argv)
         for d in dirs:  # a damaged checkpoint is refused before any is evaluated
-            if os.path.exists(path := io.acting_file(d)):  # else load_run says why
-                io.verify_checked(path)
-    except (C.ConfigError, io.CheckpointError, OSError) as e:
-        cli.error(e)
-        return cli.BAD_INPUT
-    cli.quiet_xla_log()
-    from mjx_dreamer import sharding
+            if os.path.exists(
+                path := checkpoint.acting_file(d)
+            ):  # else load_run says why
+                files.verify_checked(path)
+    except (C.ConfigError, files.CheckpointError, OSError) as e:
+        common.error(e)
+        return common.BAD_INPUT
+    common.quiet_xla_log()
+    from mjx_dreamer.run import sharding
 
     sharding.setup()  # before jax starts: a CPU device per core; multi-process job
-    from mjx_dreamer import eval_run
+    from mjx_dreamer.run import evaluation
 
-    io.enable_compile_cache()
+    files.enable_compile_cache()
     if opts.get("context") == "inferred":
         return _inferred(dirs, opts)
 
     def given(d: str) -> str:
-        info = eval_run.evaluate_run(
+        info = evaluation.evaluate_run(
             d,
             episodes=opts.get("episodes", 50),
             deterministic=opts.get("deterministic", False),
@@ -97,7 +101,7 @@ def main(argv: list[str]) -> int:
         )
         return (
             f"{d}: {info['agents']} agents x {info['contexts']} contexts x "
-            f"{info['episodes']} episodes in {info['seconds']:.1f} s -> {eval_run.EVAL_FILE}"
+            f"{info['episodes']} episodes in {info['seconds']:.1f} s -> {evaluation.EVAL_FILE}"
         )
 
     return _each(dirs, given)
@@ -105,23 +109,26 @@ def main(argv: list[str]) -> int:
 
 def _each(dirs: list[str], evaluate) -> int:
     """evaluate(d) -> its line, for every run dir; errors as one line and exit code."""
-    from mjx_dreamer import cli, io
+    from mjx_dreamer.cli import common
+    from mjx_dreamer.run import files
 
     for d in dirs:
         try:
             print(evaluate(d))
-        except io.CheckpointError as e:  # e.g. a checkpoint the config does not fit
-            cli.error(e)
-            return cli.BAD_INPUT
+        except files.CheckpointError as e:  # e.g. a checkpoint the config does not fit
+            common.error(e)
+            return common.BAD_INPUT
         except ValueError as e:
-            cli.error(e)
-            return cli.FAILED
-    return cli.OK
+            common.error(e)
+            return common.FAILED
+    return common.OK
 
 
 def _inferred(dirs: list[str], opts: dict) -> int:
     """context=inferred: every run's agents, the context inferred -> <run>/infer.jsonl."""
-    from mjx_dreamer import cli, infer, infer_eval
+    from mjx_dreamer.cli import common
+    from mjx_dreamer.loop import infer
+    from mjx_dreamer.run import inference
 
     spec = infer.InferSpec(
         points=opts.get("infer_points", 11),
@@ -132,13 +139,13 @@ def _inferred(dirs: list[str], opts: dict) -> int:
     try:  # before anything is compiled
         infer.check_spec(spec)
         for d in dirs:
-            infer_eval.check_run(d)
+            inference.check_run(d)
     except ValueError as e:
-        cli.error(e)
-        return cli.BAD_INPUT
+        common.error(e)
+        return common.BAD_INPUT
 
     def inferred(d: str) -> str:
-        info = infer_eval.evaluate_inferred(
+        info = inference.evaluate_inferred(
             d,
             episodes=opts.get("episodes", 50),
             deterministic=opts.get("deterministic", False),
@@ -149,14 +156,14 @@ def _inferred(dirs: list[str], opts: dict) -> int:
             f"{d}: {info['agents']} agents x {info['contexts']} contexts x "
             f"{info['episodes']} episodes, context inferred over "
             f"{info['candidates']} candidates in {info['seconds']:.1f} s -> "
-            f"{infer_eval.INFER_FILE}"
+            f"{inference.INFER_FILE}"
         )
 
     return _each(dirs, inferred)
 
 
 if __name__ == "__main__":
-    from mjx_dreamer.hostmem import use_fast_malloc
+    from mjx_dreamer.run.hostmem import use_fast_malloc
 
     use_fast_malloc()  # re-exec once with a caching malloc for XLA's CPU buffers
     sys.exit(main(sys.argv[1:]))

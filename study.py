@@ -30,27 +30,27 @@ def main(argv: list[str]) -> int:
         print(__doc__)
         return 0
     from mjx_dreamer import config as C
-    from mjx_dreamer import study
+    from mjx_dreamer.cli import study
 
     try:
         opts, rest = study.parse(argv)
     except C.ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    from mjx_dreamer import io, sharding
+    from mjx_dreamer.run import files, sharding
 
     sharding.setup()  # before jax starts: a CPU device per core
-    io.enable_compile_cache()
+    files.enable_compile_cache()
     try:
         study.run(opts, rest)
-    except (io.CheckpointError, C.ConfigError, ValueError) as e:
+    except (files.CheckpointError, C.ConfigError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
     return 0
 
 
 if __name__ == "__main__":
-    from mjx_dreamer.hostmem import use_fast_malloc
+    from mjx_dreamer.run.hostmem import use_fast_malloc
 
     use_fast_malloc()  # re-exec once with a caching malloc for XLA's CPU buffers
     sys.exit(main(sys.argv[1:]))

@@ -18,13 +18,19 @@ import numpy as np
 import envs
 from bench.common import write_result
 from mjx_dreamer import config as C
-from mjx_dreamer.agent import make_agent
-from mjx_dreamer.evaluate import make_evaluate
+from mjx_dreamer.agent.dreamer import make_agent
+from mjx_dreamer.loop.evaluate import make_evaluate
 
 
 def measure(cfg: C.Config, env, agents: int, episodes: int, steps: int | None) -> dict:
     agent = make_agent(
-        cfg, env.obs_size, env.action_size, env.discrete, env.pixels, env.contexts.dim
+        cfg.model,
+        cfg.mode,
+        env.obs_size,
+        env.action_size,
+        env.discrete,
+        env.pixels,
+        env.contexts.dim,
     )
     states = jax.jit(jax.vmap(agent.init))(
         jax.random.split(jax.random.PRNGKey(0), agents)

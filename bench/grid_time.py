@@ -24,8 +24,8 @@ import envs
 from bench.common import write_result
 from bench.train import PEAK_TFLOPS, update_flops
 from mjx_dreamer import config as C
-from mjx_dreamer.runs import training_pools
-from mjx_dreamer.train_loop import make_program
+from mjx_dreamer.loop.train_loop import make_program
+from mjx_dreamer.run.rundir import training_pools
 
 MAIN_RUNS = 100  # (1 default + 3 settings x 3 modes) x 10 seeds, per task and modality
 EXPERT_RUNS = 21 * 5  # featurized only

@@ -23,9 +23,9 @@ import numpy as np  # noqa: E402
 import envs  # noqa: E402
 from bench.common import write_result  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
-from mjx_dreamer import infer  # noqa: E402
-from mjx_dreamer.agent import make_agent  # noqa: E402
-from mjx_dreamer.evaluate import make_evaluate  # noqa: E402
+from mjx_dreamer.agent.dreamer import make_agent  # noqa: E402
+from mjx_dreamer.loop import infer  # noqa: E402
+from mjx_dreamer.loop.evaluate import make_evaluate  # noqa: E402
 
 
 def _time(fn, *args, repeats: int) -> tuple[float, float]:
@@ -57,7 +57,13 @@ def main() -> None:
     env = envs.make(cfg.env.name, cfg.env.obs, cfg.env.dynamics)
     space = env.contexts
     agent = make_agent(
-        cfg, env.obs_size, env.action_size, env.discrete, env.pixels, space.dim
+        cfg.model,
+        cfg.mode,
+        env.obs_size,
+        env.action_size,
+        env.discrete,
+        env.pixels,
+        space.dim,
     )
     state = jax.jit(jax.vmap(agent.init))(jax.random.PRNGKey(0)[None])
     grid, _ = space.grid()

@@ -21,13 +21,13 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 from bench.common import write_result  # noqa: E402
-from mjx_dreamer import io  # noqa: E402
+from mjx_dreamer.run import files  # noqa: E402
 
 
 def curve(run_dir: str) -> list[dict]:
     """[(wall s, env steps, mean return)] per chunk from a run's metrics.jsonl."""
     path = os.path.join(run_dir, "metrics.jsonl")
-    rows = io.read_jsonl(path) if os.path.exists(path) else []
+    rows = files.read_jsonl(path) if os.path.exists(path) else []
     wall, out = 0.0, []
     for r in rows:
         wall += r["time"]

@@ -57,7 +57,7 @@ def ours_worker(batch: int, length: int, chunk: int, overrides: list[str]) -> No
     as the training program runs them (mjx_dreamer/train_loop.py), timed per update.
     """
     out, sys.stdout = sys.stdout, sys.stderr
-    from mjx_dreamer.sharding import use_host_devices
+    from mjx_dreamer.run.sharding import use_host_devices
 
     use_host_devices()  # as bench/train.py and the CLI
     import jax
@@ -66,9 +66,9 @@ def ours_worker(batch: int, length: int, chunk: int, overrides: list[str]) -> No
 
     import envs
     from mjx_dreamer import config as C
-    from mjx_dreamer.agent import make_agent
-    from mjx_dreamer.replay import Transition
-    from mjx_dreamer.sharding import over_agents
+    from mjx_dreamer.agent.dreamer import make_agent
+    from mjx_dreamer.agent.transition import Transition
+    from mjx_dreamer.run.sharding import over_agents
 
     t0 = time.time()
     cfg = C.parse(
@@ -77,7 +77,13 @@ def ours_worker(batch: int, length: int, chunk: int, overrides: list[str]) -> No
     )
     env = envs.from_config(cfg.env)
     agent = make_agent(
-        cfg, env.obs_size, env.action_size, env.discrete, env.pixels, env.contexts.dim
+        cfg.model,
+        cfg.mode,
+        env.obs_size,
+        env.action_size,
+        env.discrete,
+        env.pixels,
+        env.contexts.dim,
     )
     rng = np.random.default_rng(0)
     G, B, T = 1, batch, length  # one agent, vmapped as the training program runs it
@@ -263,7 +269,7 @@ def main() -> None:
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args()
     if args.worker:
-        from mjx_dreamer.hostmem import use_fast_malloc
+        from mjx_dreamer.run.hostmem import use_fast_malloc
 
         use_fast_malloc()  # as the CLI (MJX_DREAMER_MALLOC=glibc / system: without)
         return ours_worker(args.batch, args.length, args.chunk, args.overrides)
@@ -288,7 +294,7 @@ def main() -> None:
         sys.exit(2)
 
     from bench.common import git_commit
-    from mjx_dreamer import hostmem
+    from mjx_dreamer.run import hostmem
 
     logs = args.logs
     os.makedirs(logs, exist_ok=True)

@@ -17,7 +17,7 @@ import time
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
-from mjx_dreamer.sharding import use_host_devices
+from mjx_dreamer.run.sharding import use_host_devices
 
 use_host_devices()
 import jax  # noqa: E402
@@ -26,11 +26,11 @@ import jax.numpy as jnp  # noqa: E402
 import envs  # noqa: E402
 from bench.common import write_result  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
-from mjx_dreamer import dists  # noqa: E402
-from mjx_dreamer import replay as rb  # noqa: E402
-from mjx_dreamer.runs import training_pools  # noqa: E402
-from mjx_dreamer.sharding import over_agents  # noqa: E402
-from mjx_dreamer.train_loop import make_program  # noqa: E402
+from mjx_dreamer.agent import dists  # noqa: E402
+from mjx_dreamer.loop import replay as rb  # noqa: E402
+from mjx_dreamer.loop.train_loop import make_program  # noqa: E402
+from mjx_dreamer.run.rundir import training_pools  # noqa: E402
+from mjx_dreamer.run.sharding import over_agents  # noqa: E402
 
 
 def timeit(fn, *args, repeats: int) -> float:

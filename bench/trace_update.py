@@ -18,7 +18,7 @@ import json
 import os
 import time
 
-from mjx_dreamer.sharding import use_host_devices
+from mjx_dreamer.run.sharding import use_host_devices
 
 use_host_devices()
 import jax  # noqa: E402
@@ -26,7 +26,7 @@ import jax  # noqa: E402
 from bench.common import write_result  # noqa: E402
 from bench.profile_update import prefilled  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
-from mjx_dreamer.sharding import over_agents  # noqa: E402
+from mjx_dreamer.run.sharding import over_agents  # noqa: E402
 
 CLASSES = (  # first match wins; names as XLA / cuBLAS / cuDNN print them
     ("matmul", ("gemm", "cublas", "cutlass", "sm90_xmma", "dot", "matmul", "wgmma")),

@@ -12,8 +12,8 @@ import dataclasses
 import os
 import time
 
-from mjx_dreamer.hostmem import use_fast_malloc
-from mjx_dreamer.sharding import use_host_devices
+from mjx_dreamer.run.hostmem import use_fast_malloc
+from mjx_dreamer.run.sharding import use_host_devices
 
 use_fast_malloc()  # as the CLI: a caching malloc for XLA's CPU buffers
 use_host_devices()  # before jax: on a CPU, one XLA device per core
@@ -23,10 +23,10 @@ import numpy as np  # noqa: E402
 import envs  # noqa: E402
 from bench.common import write_result  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
-from mjx_dreamer import replay as rb  # noqa: E402
 from mjx_dreamer.config import iters_per_chunk  # noqa: E402
-from mjx_dreamer.runs import training_pools  # noqa: E402
-from mjx_dreamer.train_loop import make_program  # noqa: E402
+from mjx_dreamer.loop import replay as rb  # noqa: E402
+from mjx_dreamer.loop.train_loop import make_program  # noqa: E402
+from mjx_dreamer.run.rundir import training_pools  # noqa: E402
 
 # Dense bf16 / tf32 / fp32 peaks of the cards we may get (fraction-of-peak columns).
 # JAX's default matmul precision runs fp32 matmuls on the TF32 tensor cores there.

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from test_agent import SIZES, C, assert_trees_close, perturbed, random_batch
 
-from mjx_dreamer import behavior as B
-from mjx_dreamer import dists
-from mjx_dreamer.agent import make_agent
+from mjx_dreamer.agent import behavior as B
+from mjx_dreamer.agent import dists
+from mjx_dreamer.agent.dreamer import make_agent
 from mjx_dreamer.config import parse
 
 sg = jax.lax.stop_gradient
@@ -57,7 +57,7 @@ def test_actor_loss_and_gradient_match_the_recomputing_form(space):
     cfg = parse(["model=debug", "mode=crssm", "model.actor_entropy=0.5"])
     n_obs, A = SIZES[space]
     disc = space == "discrete"
-    agent = make_agent(cfg, n_obs, A, disc, False, C)
+    agent = make_agent(cfg.model, cfg.mode, n_obs, A, disc, False, C)
     state = perturbed(agent.init(jax.random.PRNGKey(0)), jax.random.PRNGKey(1))
     batch = random_batch(jax.random.PRNGKey(2), cfg, space)
     post = agent.wm.observe(state.wm, batch, jax.random.PRNGKey(3))
@@ -99,7 +99,7 @@ def test_actor_critic_loss_gives_the_two_separate_gradients():
     # rollout, against actor_loss's gradient (actor) and critic_loss's (critic).
     cfg = parse(["model=debug", "mode=crssm"])
     n_obs, A = SIZES["continuous"]
-    agent = make_agent(cfg, n_obs, A, False, False, C)
+    agent = make_agent(cfg.model, cfg.mode, n_obs, A, False, False, C)
     beh = agent.behavior
     state = perturbed(agent.init(jax.random.PRNGKey(0)), jax.random.PRNGKey(1))
     # a slow critic unlike the fast one, so that its regulariser term is not trivial

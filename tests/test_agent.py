@@ -12,9 +12,9 @@ import numpy as np
 import optax
 import pytest
 
-from mjx_dreamer.agent import make_agent
+from mjx_dreamer.agent.dreamer import make_agent
+from mjx_dreamer.agent.transition import Transition
 from mjx_dreamer.config import parse
-from mjx_dreamer.replay import Transition
 
 C = 2
 SIZES = {"discrete": (4, 2), "continuous": (24, 6)}  # cartpole-like, walker-like
@@ -29,7 +29,7 @@ def build(mode: str, space: str = "discrete", pixels: bool = False):
     """
     cfg = parse(["model=debug", f"mode={mode}"])
     n_obs, A = SIZES[space]
-    agent = make_agent(cfg, n_obs, A, space == "discrete", pixels, C)
+    agent = make_agent(cfg.model, cfg.mode, n_obs, A, space == "discrete", pixels, C)
     if pixels:
         agent = agent._replace(init=jax.jit(agent.init))
     return cfg, agent, jax.jit(agent.update), jax.jit(agent.act)
@@ -132,7 +132,7 @@ def test_observe_scan_equals_obs_step_loop():
         assert_trees_close(latent, jax.tree.map(lambda x, t=t: x[:, t], post), 1e-5)
     # An unrolled scan is the same computation, and so is the whole loss.
     cfg4 = parse(["model=debug", "mode=crssm", "model.scan_unroll=4"])
-    wm4 = make_agent(cfg4, *SIZES["discrete"], True, False, C).wm
+    wm4 = make_agent(cfg4.model, cfg4.mode, *SIZES["discrete"], True, False, C).wm
     assert_trees_close(post, jax.jit(wm4.observe)(params, batch, key), 1e-5)
     loss1, loss4 = (jax.jit(w.loss)(params, batch, key)[0] for w in (wm, wm4))
     np.testing.assert_allclose(loss1, loss4, rtol=1e-5)
@@ -351,7 +351,7 @@ def test_bfloat16_compute_keeps_float32_params_and_the_same_losses():
     # docs/method.md 6.3: bf16 compute, f32 params; the GPU preset runs this way.
     cfg, agent, _, _ = build("crssm", "continuous")
     cfg16 = parse(["model=debug", "mode=crssm", "model.compute_dtype=bfloat16"])
-    agent16 = make_agent(cfg16, *SIZES["continuous"], False, False, C)
+    agent16 = make_agent(cfg16.model, cfg16.mode, *SIZES["continuous"], False, False, C)
     state = perturbed(agent.init(jax.random.PRNGKey(0)), jax.random.PRNGKey(1))
     batch = random_batch(jax.random.PRNGKey(2), cfg, "continuous")
     key = jax.random.PRNGKey(3)
@@ -374,7 +374,7 @@ def test_bfloat16_compute_keeps_float32_params_and_the_same_losses():
 
 
 def test_world_model_loss_needs_a_scale_for_every_term():
-    from mjx_dreamer.world_model import weighted_loss
+    from mjx_dreamer.agent.world_model import weighted_loss
 
     losses = {"obs": jnp.ones((2, 3)), "dyn": 2.0 * jnp.ones((2, 3))}
     assert float(weighted_loss(losses, {"obs": 1.0, "dyn": 0.5})) == 2.0
@@ -387,7 +387,7 @@ def test_world_model_loss_needs_a_scale_for_every_term():
 def test_posterior_from_embed_part_is_obs_out_of_concat():
     # The observe scan takes e W_e out of the recurrence (RSSM.embed_part); the
     # posterior must still be obs_out(concat[h, e]) -> obs_stats, as DreamerV3 has it.
-    from mjx_dreamer.rssm import RSSM, RSSMState
+    from mjx_dreamer.agent.rssm import RSSM, RSSMState
 
     rssm = RSSM(deter=16, hidden=8, stoch=4, classes=4, unimix=0.01, mode="crssm")
     B, E, ks = 5, 7, jax.random.split(jax.random.PRNGKey(0), 5)
@@ -418,7 +418,7 @@ def test_posterior_from_embed_part_is_obs_out_of_concat():
 def test_onehot_dense_gathers_what_the_matmul_computes():
     # nets.OneHotDense: z W of a one-hot block as row gathers; same parameter (name,
     # shape, init bits) as flax's Dense, same outputs and gradients.
-    from mjx_dreamer.nets import DenseLN
+    from mjx_dreamer.agent.nets import DenseLN
 
     D, S, K, X, U = 6, 3, 4, 2, 5
     ks = jax.random.split(jax.random.PRNGKey(0), 4)
@@ -456,7 +456,7 @@ def test_onehot_gather_update_matches_the_matmul_update():
     # model.onehot_gather (auto: on for these CPU tests) against the matmul everywhere.
     cfg, agent, update, _ = build("crssm", "continuous")
     off = parse(["model=debug", "mode=crssm", "model.onehot_gather=off"])
-    agent_off = make_agent(off, *SIZES["continuous"], False, False, C)
+    agent_off = make_agent(off.model, off.mode, *SIZES["continuous"], False, False, C)
     batch = random_batch(jax.random.PRNGKey(0), cfg, "continuous")
     state = agent.init(jax.random.PRNGKey(1))
     assert_trees_close(state, agent_off.init(jax.random.PRNGKey(1)), 0.0)
@@ -471,12 +471,12 @@ def test_onehot_gather_update_matches_the_matmul_update():
 def test_observe_taps_give_the_gradient_of_the_plain_scan(gather):
     # model.observe_taps (scan_taps): the observe scan's kernel gradients taken once
     # after the scan equal those autodiff accumulates in the backward loop.
-    from mjx_dreamer.world_model import make_world_model
+    from mjx_dreamer.agent.world_model import make_world_model
 
     def grads(taps):
         over = [f"model.onehot_gather={gather}", f"model.observe_taps={taps}"]
         cfg = parse(["model=debug", "mode=crssm", *over])
-        wm = make_world_model(cfg, *SIZES["continuous"][:2], False, C)
+        wm = make_world_model(cfg.model, cfg.mode, *SIZES["continuous"][:2], False, C)
         params = wm.init(jax.random.PRNGKey(1))
         batch = random_batch(jax.random.PRNGKey(0), cfg, "continuous")
         loss = lambda p: wm.loss(p, batch, jax.random.PRNGKey(2))[0]

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from mjx_dreamer import claims as cl
 from mjx_dreamer import config as C
+from mjx_dreamer.analysis import claims as cl
 
 # Direct rliable calls below: arch's "random_state is deprecated" is not ours.
 pytestmark = pytest.mark.filterwarnings("ignore:random_state:FutureWarning")

@@ -7,8 +7,9 @@ import sys
 import pytest
 from conftest import ROOT
 
-from mjx_dreamer import cli, config_help
 from mjx_dreamer import config as C
+from mjx_dreamer.cli import common
+from mjx_dreamer.config import help as config_help
 
 
 def test_defaults_are_the_paper_config():
@@ -102,7 +103,7 @@ def test_round_trip_and_ratio_blocks():
 
 
 def test_help_lists_every_key_with_units_and_exit_codes():
-    text = cli.help_text()
+    text = common.help_text()
     for key in C.all_keys():
         if key not in C.PRESETS:
             assert f"  {key} " in text, key
@@ -210,10 +211,10 @@ def test_help_exits_0_before_jax():
 
 def test_xla_log_is_quiet_unless_the_user_set_it(monkeypatch):
     monkeypatch.delenv("TF_CPP_MIN_LOG_LEVEL", raising=False)
-    cli.quiet_xla_log()
+    common.quiet_xla_log()
     assert os.environ["TF_CPP_MIN_LOG_LEVEL"] == "3"
     monkeypatch.setenv("TF_CPP_MIN_LOG_LEVEL", "0")
-    cli.quiet_xla_log()
+    common.quiet_xla_log()
     assert os.environ["TF_CPP_MIN_LOG_LEVEL"] == "0"
 
 

@@ -19,10 +19,12 @@ from PIL import Image
 import envs
 from envs import render
 from mjx_dreamer import config as C
-from mjx_dreamer import dreams, io, trainer
-from mjx_dreamer.agent import counterfactual_contexts, make_agent
-from mjx_dreamer.replay import Transition
-from mjx_dreamer.runs import AgentSpec
+from mjx_dreamer.agent.dreamer import counterfactual_contexts, make_agent
+from mjx_dreamer.agent.transition import Transition
+from mjx_dreamer.analysis import dreams
+from mjx_dreamer.loop import dream
+from mjx_dreamer.run import files, trainer
+from mjx_dreamer.run.rundir import AgentSpec
 
 # debug preset: prefill 31 iterations x 4 envs = 124 steps, then one chunk of 2 x 4.
 RUN = [
@@ -99,7 +101,7 @@ def test_cli_errors_are_one_line(pixel_run, tmp_path):
         assert len(r.stderr.strip().splitlines()) == 1
     # The same errors in-process (no second jax start-up).
     shutil.copy(os.path.join(pixel_run, "config.json"), tmp_path)
-    with pytest.raises(io.CheckpointError, match="no checkpoint"):
+    with pytest.raises(files.CheckpointError, match="no checkpoint"):
         dreams.dream_run(str(tmp_path))
     for bad, msg in (
         ({"contexts": "-0.2"}, "non-physical"),
@@ -111,15 +113,15 @@ def test_cli_errors_are_one_line(pixel_run, tmp_path):
 
 def test_make_plan_pairs_and_errors():
     space = envs.context_space("cartpole")
-    plan = dreams.make_plan(space, "0.1,1.0")
+    plan = dream.make_plan(space, "0.1,1.0")
     np.testing.assert_allclose(plan.factual, [[9.8, 0.1], [9.8, 1.0]], rtol=1e-6)
     assert plan.pairs == ((0, 0), (0, 1), (1, 0), (1, 1))
-    assert dreams.make_plan(space, "0.1,1.0", "none").pairs == ((0, 0), (1, 1))
-    plan = dreams.make_plan(space, "4.9:0.5", "0.2", dim="length")
+    assert dream.make_plan(space, "0.1,1.0", "none").pairs == ((0, 0), (1, 1))
+    plan = dream.make_plan(space, "4.9:0.5", "0.2", dim="length")
     np.testing.assert_allclose(plan.conds, [[4.9, 0.5], [9.8, 0.2]], rtol=1e-6)
     for bad in ({"contexts": "x"}, {"contexts": "0"}, {"dim": "mass"}, {"steps": 5}):
         with pytest.raises(ValueError):
-            dreams.make_plan(space, **bad)
+            dream.make_plan(space, **bad)
 
 
 def test_pole_length_exact_on_rendered_frames():
@@ -134,7 +136,7 @@ def test_pole_length_exact_on_rendered_frames():
 
 def test_summarize_measures_a_perfect_model(tmp_path):
     env = envs.make("cartpole", "pixels")
-    plan = dreams.make_plan(
+    plan = dream.make_plan(
         env.contexts, "0.5,1.0", "0.1", episodes=1, post_steps=2, steps=6
     )
     theta = np.linspace(-0.1, 0.1, 6)
@@ -168,9 +170,11 @@ def test_summarize_measures_a_perfect_model(tmp_path):
 def _pixel_agent(mode):
     cfg = C.parse(["model=debug", f"mode={mode}"])
     env = envs.make("cartpole", "pixels")
-    agent = make_agent(cfg, env.obs_size, env.action_size, True, True, 2)
+    agent = make_agent(
+        cfg.model, cfg.mode, env.obs_size, env.action_size, True, True, 2
+    )
     state = jax.jit(agent.init)(jax.random.PRNGKey(3))
-    return env, agent, state, dreams.make_dream(agent.wm, 3)
+    return env, agent, state, dream.make_dream(agent.wm, 3)
 
 
 def _rows(B=1, T=8, obs=4, pixels=True):
@@ -216,7 +220,7 @@ def test_conditioning_changes_crssm_dreams_not_hidden():
 def _vector_update(fraction=None):
     extra = [] if fraction is None else [f"model.counterfactual_fraction={fraction}"]
     cfg = C.parse(["model=debug", "mode=crssm", *extra])
-    agent = make_agent(cfg, 4, 2, True, False, 2)
+    agent = make_agent(cfg.model, cfg.mode, 4, 2, True, False, 2)
     return agent, jax.jit(agent.update)
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import CHUNK, PREFILL, run_cli
 
-from mjx_dreamer import eval_run, io, runs
+from mjx_dreamer.run import checkpoint, evaluation, files, rundir
 
 
 @pytest.fixture
@@ -17,12 +17,12 @@ def run_dir(debug_run):
 
 
 def _rows(d):
-    return io.read_jsonl(os.path.join(d, eval_run.EVAL_FILE))
+    return files.read_jsonl(os.path.join(d, evaluation.EVAL_FILE))
 
 
 def test_grid_eval_rows_and_reproducibility(run_dir):
     # episodes=2 throughout this file: the grid program compiles once per episode count.
-    info = eval_run.evaluate_run(run_dir, episodes=2, seed=7)
+    info = evaluation.evaluate_run(run_dir, episodes=2, seed=7)
     assert (info["agents"], info["contexts"]) == (2, 84)
     rows = _rows(run_dir)
     agents = [r for r in rows if r["policy"] == "sampled"]
@@ -38,25 +38,25 @@ def test_grid_eval_rows_and_reproducibility(run_dir):
         assert r["returns"] == [float(x) for x in r["lengths"]]
         assert 1 <= min(r["lengths"]) and max(r["lengths"]) <= 500
     # A second evaluation with the same key replaces the file with identical numbers.
-    eval_run.evaluate_run(run_dir, episodes=2, seed=7)
+    evaluation.evaluate_run(run_dir, episodes=2, seed=7)
     assert _rows(run_dir) == rows
     # A different key gives different episodes.
-    eval_run.evaluate_run(run_dir, episodes=2, seed=8)
+    evaluation.evaluate_run(run_dir, episodes=2, seed=8)
     assert _rows(run_dir) != rows
 
 
 def test_killed_evaluation_leaves_the_old_file_and_no_partial(run_dir, monkeypatch):
-    eval_run.evaluate_run(run_dir, episodes=2, random_baseline=False)
-    before = open(os.path.join(run_dir, eval_run.EVAL_FILE)).read()
+    evaluation.evaluate_run(run_dir, episodes=2, random_baseline=False)
+    before = open(os.path.join(run_dir, evaluation.EVAL_FILE)).read()
 
     def die(*a, **k):
         raise KeyboardInterrupt  # as if killed while the new file was being moved in
 
     monkeypatch.setattr(os, "replace", die)
     with pytest.raises(KeyboardInterrupt):
-        eval_run.evaluate_run(run_dir, episodes=2, random_baseline=False, seed=9)
+        evaluation.evaluate_run(run_dir, episodes=2, random_baseline=False, seed=9)
     monkeypatch.undo()
-    assert open(os.path.join(run_dir, eval_run.EVAL_FILE)).read() == before
+    assert open(os.path.join(run_dir, evaluation.EVAL_FILE)).read() == before
     assert not [f for f in os.listdir(run_dir) if f.startswith(".eval.jsonl")]
 
 
@@ -74,18 +74,18 @@ def test_missing_and_corrupt_checkpoints_are_one_line_errors(run_dir, tmp_path):
 
     broken = tmp_path / "broken"
     shutil.copytree(run_dir, broken)
-    for name in (runs.AGENT_FILE, io.CHECKPOINT):
+    for name in (rundir.AGENT_FILE, checkpoint.CHECKPOINT):
         with open(broken / name, "wb") as f:
             f.write(b"\x00garbage")
     r = _eval_cli(str(broken), "episodes=1")
     assert r.returncode == 2 and "corrupt checkpoint" in r.stderr, r.stderr
-    assert runs.AGENT_FILE in r.stderr  # a damaged agent file is not skipped over
+    assert rundir.AGENT_FILE in r.stderr  # a damaged agent file is not skipped over
     assert len(r.stderr.strip().splitlines()) == 1
-    os.remove(broken / runs.AGENT_FILE)  # an older run: the checkpoint is read
+    os.remove(broken / rundir.AGENT_FILE)  # an older run: the checkpoint is read
     r = _eval_cli(str(broken), "episodes=1")
     assert r.returncode == 2 and "corrupt checkpoint" in r.stderr, r.stderr
-    assert io.CHECKPOINT in r.stderr and len(r.stderr.strip().splitlines()) == 1
-    os.remove(broken / io.CHECKPOINT)
+    assert checkpoint.CHECKPOINT in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    os.remove(broken / checkpoint.CHECKPOINT)
     r = _eval_cli(str(broken))
     assert r.returncode == 2 and "no checkpoint" in r.stderr
     r = _eval_cli(str(run_dir), "episdes=3")
@@ -104,7 +104,7 @@ def test_random_rows_are_the_same_whatever_the_run(run_dir, tmp_path):
 
     from mjx_dreamer import config as C
 
-    eval_run.evaluate_run(run_dir, episodes=2, seed=3)
+    evaluation.evaluate_run(run_dir, episodes=2, seed=3)
     rnd = [r for r in _rows(run_dir) if r["policy"] == "random"]
     assert {r["seed"] for r in rnd} == set(C.RANDOM_SEEDS)
     assert len({tuple(r["context"]) for r in rnd}) == 20 == len(rnd) // 5
@@ -113,13 +113,13 @@ def test_random_rows_are_the_same_whatever_the_run(run_dir, tmp_path):
     cfg = json.loads((other / "config.json").read_text())
     cfg["devices"] = 1  # the agents are no longer split over the 2 devices
     (other / "config.json").write_text(json.dumps(cfg))
-    eval_run.evaluate_run(str(other), episodes=2, seed=3)
+    evaluation.evaluate_run(str(other), episodes=2, seed=3)
     assert [r for r in _rows(other) if r["policy"] == "random"] == rnd
 
 
 @pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_deterministic_policy_option(run_dir):
-    eval_run.evaluate_run(
+    evaluation.evaluate_run(
         run_dir, episodes=2, deterministic=True, random_baseline=False
     )
     rows = _rows(run_dir)
@@ -131,7 +131,7 @@ def test_deterministic_policy_option(run_dir):
 def test_expert_set_is_twenty_contexts_per_seed():
     import envs
     from mjx_dreamer import config as C
-    from mjx_dreamer.runs import agent_specs
+    from mjx_dreamer.run.rundir import agent_specs
 
     cfg = C.parse(
         ["env=walker", "mode=hidden", "setting=experts", "seeds=0,42,1337,13,71"]
@@ -146,9 +146,9 @@ def test_expert_set_is_twenty_contexts_per_seed():
 
 @pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_sharded_evaluation_equals_one_device(run_dir):
-    from mjx_dreamer.evaluate import make_evaluate
+    from mjx_dreamer.loop.evaluate import make_evaluate
 
-    run = runs.load_run(run_dir)
+    run = rundir.load_run(run_dir)
     assert run.mesh is not None and run.mesh.size == 2  # conftest: 2 devices
     grid = np.asarray(run.env.contexts.grid()[0][:6], np.float32)
     contexts = np.broadcast_to(grid, (2, *grid.shape))
@@ -169,23 +169,23 @@ def test_sharded_evaluation_equals_one_device(run_dir):
 def test_evaluation_reads_only_the_agent_file(run_dir, tmp_path, monkeypatch):
     import shutil
 
-    from mjx_dreamer import train_loop
+    from mjx_dreamer.loop import train_loop
 
-    ckpt = os.path.getsize(os.path.join(run_dir, io.CHECKPOINT))
-    agent = os.path.getsize(os.path.join(run_dir, runs.AGENT_FILE))
+    ckpt = os.path.getsize(os.path.join(run_dir, checkpoint.CHECKPOINT))
+    agent = os.path.getsize(os.path.join(run_dir, rundir.AGENT_FILE))
     # No optimiser moments, slow critic, replay or env states: a third or less.
     assert agent < ckpt / 3, (agent, ckpt)
-    eval_run.evaluate_run(run_dir, episodes=2, seed=5)
+    evaluation.evaluate_run(run_dir, episodes=2, seed=5)
     want = _rows(run_dir)
     only = tmp_path / "only-agent"
     shutil.copytree(run_dir, only)
-    os.remove(only / io.CHECKPOINT)
+    os.remove(only / checkpoint.CHECKPOINT)
 
     def no_trainer(*a, **k):
         raise AssertionError("evaluation built the training program")
 
     monkeypatch.setattr(train_loop, "make_program", no_trainer)
-    eval_run.evaluate_run(str(only), episodes=2, seed=5)
+    evaluation.evaluate_run(str(only), episodes=2, seed=5)
     assert _rows(only) == want
 
 
@@ -194,8 +194,8 @@ def test_run_without_an_agent_file_loads_from_its_checkpoint(run_dir, tmp_path):
 
     old = tmp_path / "old"
     shutil.copytree(run_dir, old)
-    os.remove(old / runs.AGENT_FILE)  # as written before the agent file existed
-    a, b = runs.load_run(run_dir), runs.load_run(str(old))
+    os.remove(old / rundir.AGENT_FILE)  # as written before the agent file existed
+    a, b = rundir.load_run(run_dir), rundir.load_run(str(old))
     assert a.meta["env_steps"] == b.meta["env_steps"] == PREFILL + 3 * CHUNK
     # The checkpoint's agent is the one the agent file holds (written at one save).
     for x, y in zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params), strict=True):

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from mjx_dreamer import hostmem
+from mjx_dreamer.run import hostmem
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MADVISE = "always [madvise] never\n"
@@ -74,7 +74,7 @@ def test_unknown_choice_is_an_error():
 CHILD = """
 import ctypes, os, resource, sys
 sys.path.insert(0, {root!r})
-from mjx_dreamer.hostmem import use_fast_malloc
+from mjx_dreamer.run.hostmem import use_fast_malloc
 use_fast_malloc()
 libc = ctypes.CDLL(None)
 libc.malloc.restype = ctypes.c_void_p

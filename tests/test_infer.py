@@ -12,8 +12,9 @@ import pytest
 from conftest import run_cli
 
 import envs
-from mjx_dreamer import eval_run, infer, infer_eval, io, runs, trainer
-from mjx_dreamer.evaluate import make_evaluate
+from mjx_dreamer.loop import infer
+from mjx_dreamer.loop.evaluate import make_evaluate
+from mjx_dreamer.run import evaluation, files, inference, rundir, trainer
 
 SPACE = envs.context_space("cartpole")
 
@@ -40,7 +41,7 @@ def trained_dir(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def trained(trained_dir):
-    return runs.load_run(trained_dir)
+    return rundir.load_run(trained_dir)
 
 
 @pytest.fixture
@@ -51,7 +52,7 @@ def run_dir(debug_run):
 @pytest.fixture(scope="module")
 def loaded(debug_run):
     """The shared run's first agent (parameters with a leading agent axis of 1)."""
-    run = runs.load_run(debug_run)
+    run = rundir.load_run(debug_run)
     return run._replace(params=jax.tree.map(lambda x: x[:1], run.params))
 
 
@@ -141,14 +142,14 @@ def test_one_true_candidate_reproduces_the_given_evaluation(loaded):
 @pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_grid_rows_in_their_own_file_and_given_rows_unchanged(trained_dir):
     run_dir = trained_dir
-    eval_run.evaluate_run(run_dir, episodes=1, random_baseline=False, seed=1)
-    path = os.path.join(run_dir, eval_run.EVAL_FILE)
+    evaluation.evaluate_run(run_dir, episodes=1, random_baseline=False, seed=1)
+    path = os.path.join(run_dir, evaluation.EVAL_FILE)
     before = open(path, "rb").read()
     spec = infer.InferSpec(points=5)
-    info = infer_eval.evaluate_inferred(run_dir, episodes=2, seed=1, spec=spec)
+    info = inference.evaluate_inferred(run_dir, episodes=2, seed=1, spec=spec)
     assert (info["contexts"], info["candidates"]) == (84, 5)
     assert open(path, "rb").read() == before  # given-context rows untouched
-    rows = io.read_jsonl(os.path.join(run_dir, infer_eval.INFER_FILE))
+    rows = files.read_jsonl(os.path.join(run_dir, inference.INFER_FILE))
     assert len(rows) == 84 and {r["context_source"] for r in rows} == {"inferred"}
     S = len(infer.RECORD_STEPS)
     for r in rows:
@@ -197,10 +198,10 @@ def test_cli_bad_options_and_context_free_agents(run_dir, tmp_path):
 def test_every_candidate_is_filtered_and_scored_under_its_own_context(mode):
     """Fresh debug agent, no training: K chains that differ only by their context."""
     from mjx_dreamer import config as C
-    from mjx_dreamer.agent import make_agent
+    from mjx_dreamer.agent.dreamer import make_agent
 
     cfg = C.parse(["env=cartpole", "model=debug", f"mode={mode}"])
-    agent = make_agent(cfg, 4, 2, True, False, 2)
+    agent = make_agent(cfg.model, cfg.mode, 4, 2, True, False, 2)
     state = agent.init(jax.random.PRNGKey(0))
     cands = jnp.asarray(infer.candidate_grid(SPACE, (0, 1), 3))  # [9, 2]
     inf = infer.make_inference(agent.wm, infer.InferSpec(points=3))
@@ -235,12 +236,14 @@ def test_every_candidate_is_filtered_and_scored_under_its_own_context(mode):
 @pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_sharded_inferred_evaluation_equals_one_device():
     from mjx_dreamer import config as C
-    from mjx_dreamer.agent import make_agent
-    from mjx_dreamer.sharding import agent_mesh
+    from mjx_dreamer.agent.dreamer import make_agent
+    from mjx_dreamer.run.sharding import agent_mesh
 
     cfg = C.parse(["env=cartpole", "model=debug", "mode=crssm"])
     env = envs.make("cartpole")
-    agent = make_agent(cfg, env.obs_size, env.action_size, True, False, 2)
+    agent = make_agent(
+        cfg.model, cfg.mode, env.obs_size, env.action_size, True, False, 2
+    )
     states = jax.vmap(agent.init)(jax.random.split(jax.random.PRNGKey(0), 2))
     contexts = np.broadcast_to(SPACE.grid()[0][:3], (2, 3, 2))
     cands = infer.agent_candidates(SPACE, ["single_1", "dual"], 3)  # [2, 9, 2]

@@ -7,7 +7,7 @@ import stat
 import numpy as np
 import pytest
 
-from mjx_dreamer import io
+from mjx_dreamer.run import checkpoint, files
 
 
 @pytest.fixture
@@ -26,10 +26,10 @@ def umask():
 def test_atomic_write_keeps_the_umask_mode(tmp_path, umask, mask, mode):
     umask(mask)
     path = tmp_path / "config.json"
-    io.atomic_write(str(path), b"{}")
+    files.atomic_write(str(path), b"{}")
     assert stat.S_IMODE(os.stat(path).st_mode) == mode
-    io.write_checked(str(tmp_path / io.CHECKPOINT), b"payload")
-    assert stat.S_IMODE(os.stat(tmp_path / io.CHECKPOINT).st_mode) == mode
+    files.write_checked(str(tmp_path / checkpoint.CHECKPOINT), b"payload")
+    assert stat.S_IMODE(os.stat(tmp_path / checkpoint.CHECKPOINT).st_mode) == mode
 
 
 def test_stale_temporaries_are_removed_by_the_next_write(tmp_path):
@@ -38,52 +38,56 @@ def test_stale_temporaries_are_removed_by_the_next_write(tmp_path):
     keep = [".checkpoint.msgpack.notes", ".config.json.tmp-00ff00ff", "checkpoint.old"]
     for name in stale + keep:
         (tmp_path / name).write_bytes(b"partial")
-    path = str(tmp_path / io.CHECKPOINT)
-    assert io.temporaries(path) == sorted(str(tmp_path / n) for n in stale)
-    io.write_checked(path, b"new")
+    path = str(tmp_path / checkpoint.CHECKPOINT)
+    assert files.temporaries(path) == sorted(str(tmp_path / n) for n in stale)
+    files.write_checked(path, b"new")
     names = set(os.listdir(tmp_path))
     assert not names & set(stale)
-    assert set(keep) | {io.CHECKPOINT} == names
-    assert bytes(io.read_checked(path)) == b"new"
+    assert set(keep) | {checkpoint.CHECKPOINT} == names
+    assert bytes(files.read_checked(path)) == b"new"
 
 
 def test_write_checked_round_trip_and_flipped_bytes_are_refused(tmp_path):
     path = str(tmp_path / "agent.msgpack")
     data = bytes(range(256)) * 40
-    io.write_checked(path, data)
-    assert bytes(io.read_checked(path)) == data
+    files.write_checked(path, data)
+    assert bytes(files.read_checked(path)) == data
     size = os.path.getsize(path)
-    for offset in (io.HEADER + 5, size - 1, len(io.MAGIC) + 3):  # payload, end, digest
-        io.write_checked(path, data)
+    for offset in (
+        files.HEADER + 5,
+        size - 1,
+        len(files.MAGIC) + 3,
+    ):  # payload, end, digest
+        files.write_checked(path, data)
         with open(path, "r+b") as f:  # flip one byte in place: same size
             f.seek(offset)
             b = f.read(1)
             f.seek(offset)
             f.write(bytes([b[0] ^ 0x40]))
         assert os.path.getsize(path) == size
-        with pytest.raises(io.CheckpointError, match="corrupt agent file .*sha256"):
-            io.read_checked(path, what="agent file")
-    with pytest.raises(io.CheckpointError, match="no agent file at"):
-        io.read_checked(str(tmp_path / "missing"), what="agent file")
+        with pytest.raises(files.CheckpointError, match="corrupt agent file .*sha256"):
+            files.read_checked(path, what="agent file")
+    with pytest.raises(files.CheckpointError, match="no agent file at"):
+        files.read_checked(str(tmp_path / "missing"), what="agent file")
 
 
 def test_files_without_a_checksum_load_with_a_warning(tmp_path, capsys):
-    path = tmp_path / io.CHECKPOINT
+    path = tmp_path / checkpoint.CHECKPOINT
     path.write_bytes(b"\x82old msgpack")  # written before checksums existed
-    assert bytes(io.read_checked(str(path))) == b"\x82old msgpack"
+    assert bytes(files.read_checked(str(path))) == b"\x82old msgpack"
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no checksum" in err[0] and "unverified" in err[0]
 
 
 def test_checkpoint_with_flipped_bytes_is_refused(tmp_path):
     tree = {"w": np.arange(1000, dtype=np.float32), "n": np.int32(3)}
-    io.save_checkpoint(str(tmp_path), tree, {"chunk": 1})
-    got, meta = io.load_checkpoint(str(tmp_path), tree)
+    checkpoint.save_checkpoint(str(tmp_path), tree, {"chunk": 1})
+    got, meta = checkpoint.load_checkpoint(str(tmp_path), tree)
     np.testing.assert_array_equal(got["w"], tree["w"])
     assert meta == {"chunk": 1}
-    path = tmp_path / io.CHECKPOINT
+    path = tmp_path / checkpoint.CHECKPOINT
     raw = bytearray(path.read_bytes())
     raw[-100] ^= 0x01  # one bit of the weights
     path.write_bytes(bytes(raw))
-    with pytest.raises(io.CheckpointError, match="corrupt checkpoint"):
-        io.read_checkpoint(str(tmp_path))
+    with pytest.raises(files.CheckpointError, match="corrupt checkpoint"):
+        checkpoint.read_checkpoint(str(tmp_path))

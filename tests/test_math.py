@@ -5,17 +5,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_dreamer import dists
-from mjx_dreamer.agent import slow_critic_ema
-from mjx_dreamer.behavior import (
+from mjx_dreamer.agent import dists
+from mjx_dreamer.agent.behavior import (
     lambda_return,
     retnorm_scale,
     retnorm_update,
     return_weights,
     split_grad,
 )
-from mjx_dreamer.nets import ImageDecoder, Upsample, symexp, symlog
-from mjx_dreamer.world_model import kl_losses, reconstruction_losses
+from mjx_dreamer.agent.dreamer import slow_critic_ema
+from mjx_dreamer.agent.nets import ImageDecoder, Upsample, symexp, symlog
+from mjx_dreamer.agent.world_model import kl_losses, reconstruction_losses
 
 
 def test_symlog_symexp_inverse():

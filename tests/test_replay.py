@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_dreamer import replay as rb
+from mjx_dreamer.loop import replay as rb
 
 
 def _row(n, value):

@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 from test_scoring import SPACES
 
-from mjx_dreamer import report, scoring
+from mjx_dreamer.analysis import report, scoring
 
 QUALITY = {"default": 0.6, "hidden": 0.8, "concat": 0.85, "crssm": 0.95}
 TOP = {"cartpole": 500.0, "walker": 1000.0}
@@ -414,7 +414,7 @@ def test_expert_at_or_below_random_is_flagged(tmp_path, capsys):
 def test_plots_label_the_shading_title_the_aggregate_and_keep_legends_off_data(
     tmp_path,
 ):
-    from mjx_dreamer import report_plots
+    from mjx_dreamer.analysis import plots
 
     runs, out = tmp_path / "runs", tmp_path / "out"
     write_runs(str(runs), obs=("features",), seeds=(0, 42, 3))
@@ -433,18 +433,18 @@ def test_plots_label_the_shading_title_the_aggregate_and_keep_legends_off_data(
     for m in QUALITY:
         c = scoring.score_matrix(rows, SPACES["cartpole"], "dual", m, ex)
         objs[("cartpole", "features", "dual", m)] = c
-    fig = report_plots.returns_figure(
+    fig = plots.returns_figure(
         "cartpole", "features", "dual", objs, SPACES["cartpole"], experts
     )
     fig.canvas.draw()
     (legend,) = fig.legends
     texts = [t.get_text() for t in legend.get_texts()]
-    assert report_plots.SE_LABEL in texts and "training range" in texts
+    assert plots.SE_LABEL in texts and "training range" in texts
     box = legend.get_window_extent()
     for ax in fig.axes:
         assert ax.get_legend() is None
         assert not box.overlaps(ax.get_window_extent())
-    fig = report_plots.aggregate_figure(res["aggregate"])
+    fig = plots.aggregate_figure(res["aggregate"])
     assert "IQM" in fig._suptitle.get_text()
     labels = [ax.get_xlabel() for ax in fig.axes]
     assert "expert-normalised IQM" in labels

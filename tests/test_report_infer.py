@@ -7,8 +7,9 @@ import numpy as np
 from test_report import write_runs
 from test_scoring import SPACES
 
-from mjx_dreamer import infer, report
-from mjx_dreamer.infer_eval import INFER_FILE, estimate_fields
+from mjx_dreamer.analysis import report
+from mjx_dreamer.loop import infer
+from mjx_dreamer.run.inference import INFER_FILE, estimate_fields
 
 OFFSET = 0.1  # every synthetic estimate is the true pole length + 0.1 (normalised)
 

@@ -9,11 +9,11 @@ import pytest
 
 import envs
 from mjx_dreamer import config as C
-from mjx_dreamer import rollout
-from mjx_dreamer.agent import acting_params
-from mjx_dreamer.dreams import make_collect
-from mjx_dreamer.evaluate import make_evaluate
-from mjx_dreamer.runs import build_agent
+from mjx_dreamer.agent.dreamer import acting_params
+from mjx_dreamer.loop import rollout
+from mjx_dreamer.loop.dream import make_collect
+from mjx_dreamer.loop.evaluate import make_evaluate
+from mjx_dreamer.run.rundir import build_agent
 
 STEPS, EPISODES = 40, 2
 

@@ -9,8 +9,8 @@ from rliable import library as rly
 from rliable import metrics
 
 from envs.base import ContextSpace
-from mjx_dreamer import bootstrap as bs
-from mjx_dreamer import scoring as sc
+from mjx_dreamer.analysis import bootstrap as bs
+from mjx_dreamer.analysis import scoring as sc
 
 # Direct rliable calls below: arch's "random_state is deprecated" is not ours.
 pytestmark = pytest.mark.filterwarnings("ignore:random_state:FutureWarning")

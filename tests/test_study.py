@@ -10,8 +10,9 @@ from conftest import run_cli
 
 import envs
 from mjx_dreamer import config as C
-from mjx_dreamer import specs, study
-from mjx_dreamer.eval_run import method
+from mjx_dreamer.agent.context import method
+from mjx_dreamer.cli import study
+from mjx_dreamer.run import specs
 
 
 def test_blocks_cover_table_1_and_share_default_with_hidden():

@@ -14,8 +14,8 @@ import pytest
 from conftest import CHUNK, DEBUG_RUN, PREFILL, ROOT, run_cli
 
 from mjx_dreamer import config as C
-from mjx_dreamer import io, runs, trainer
-from mjx_dreamer.train_loop import TERM_SUM, _episode_stats
+from mjx_dreamer.loop.train_loop import TERM_SUM, _episode_stats
+from mjx_dreamer.run import checkpoint, files, rundir, trainer
 
 BASE = DEBUG_RUN  # prefill 15 + 64/4 = 31 iterations (124 steps); chunks of 10
 
@@ -26,7 +26,7 @@ def _train(tmp_path, name, extra):
 
 
 def _leaves(run_dir):
-    stored = io.read_checkpoint(run_dir)
+    stored = checkpoint.read_checkpoint(run_dir)
     return stored.leaves, stored.meta
 
 
@@ -36,10 +36,15 @@ def full_run(debug_run):
 
 
 def test_run_dir_contents_and_metrics(full_run):
-    files = set(os.listdir(full_run))
-    assert {"config.json", "metrics.jsonl", io.CHECKPOINT, runs.AGENT_FILE} <= files
-    assert "tb" in files
-    rows = io.read_jsonl(os.path.join(full_run, "metrics.jsonl"))
+    names = set(os.listdir(full_run))
+    assert {
+        "config.json",
+        "metrics.jsonl",
+        checkpoint.CHECKPOINT,
+        rundir.AGENT_FILE,
+    } <= names
+    assert "tb" in names
+    rows = files.read_jsonl(os.path.join(full_run, "metrics.jsonl"))
     assert [r["phase"] for r in rows] == ["prefill", "train", "train", "train"]
     assert rows[-1]["env_steps"] == PREFILL + 3 * CHUNK
     for r in rows[1:]:
@@ -94,7 +99,7 @@ def test_resume_is_bit_exact(full_run, tmp_path):
     assert a.keys() == b.keys()
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=f"leaf {k}")
-    rows = io.read_jsonl(os.path.join(part, "metrics.jsonl"))
+    rows = files.read_jsonl(os.path.join(part, "metrics.jsonl"))
     assert [r["env_steps"] for r in rows] == [PREFILL + i * CHUNK for i in range(4)]
 
 
@@ -117,11 +122,11 @@ def test_agent_in_batch_equals_agent_alone(full_run, tmp_path):
 @pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)
 def test_sharded_run_equals_one_device_run(full_run, tmp_path):
     # conftest exposes 2 XLA host devices: the 2-agent full_run was split over them.
-    assert io.read_jsonl(os.path.join(full_run, "metrics.jsonl"))[0]["devices"] == 2
+    assert files.read_jsonl(os.path.join(full_run, "metrics.jsonl"))[0]["devices"] == 2
     one = _train(
         tmp_path, "one", [f"steps={PREFILL + 3 * CHUNK}", "seeds=0,42", "devices=1"]
     )
-    assert io.read_jsonl(os.path.join(one, "metrics.jsonl"))[0]["devices"] == 1
+    assert files.read_jsonl(os.path.join(one, "metrics.jsonl"))[0]["devices"] == 1
     _assert_same_checkpoint(full_run, one)
 
 
@@ -164,8 +169,8 @@ def test_two_processes_equal_one_process(full_run, tmp_path):
     outs = [p.communicate(timeout=600) for p in procs]
     for p, (_, err) in zip(procs, outs, strict=True):
         assert p.returncode == 0, err[-2000:]
-    rows = io.read_jsonl(os.path.join(run, "metrics.jsonl"))
-    want = io.read_jsonl(os.path.join(full_run, "metrics.jsonl"))
+    rows = files.read_jsonl(os.path.join(run, "metrics.jsonl"))
+    want = files.read_jsonl(os.path.join(full_run, "metrics.jsonl"))
     assert [r["env_steps"] for r in rows] == [r["env_steps"] for r in want]
     assert rows[0]["devices"] == 2
     _assert_same_checkpoint(full_run, run)
@@ -210,11 +215,11 @@ def test_cli_errors_are_one_line(tmp_path):
         assert r.returncode == 2 and "cannot resume" in r.stderr, r.stderr
         assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     (tmp_path / "old").mkdir()
-    (tmp_path / "old" / io.CHECKPOINT).write_bytes(b"a run")
+    (tmp_path / "old" / checkpoint.CHECKPOINT).write_bytes(b"a run")
     r = _cli(f"run_dir={tmp_path / 'old'}", "model=debug")
     assert r.returncode == 2 and "already holds a run" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
-    assert (tmp_path / "old" / io.CHECKPOINT).read_bytes() == b"a run"
+    assert (tmp_path / "old" / checkpoint.CHECKPOINT).read_bytes() == b"a run"
     for bad in ("steps=-5", "train.checkpoint_every=0", "seeds=0,0"):
         r = _cli(f"run_dir={tmp_path / 'new'}", "model=debug", bad)
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
@@ -231,7 +236,7 @@ def test_damaged_checkpoint_is_refused_before_building_and_keeps_config(
     broken = tmp_path / "broken"
     shutil.copytree(full_run, broken)
     before = (broken / "config.json").read_bytes()
-    path = broken / io.CHECKPOINT
+    path = broken / checkpoint.CHECKPOINT
     size = path.stat().st_size
     with open(path, "r+b") as f:  # flip bytes in place, deep in the weights
         f.seek(size // 2)
@@ -245,7 +250,7 @@ def test_damaged_checkpoint_is_refused_before_building_and_keeps_config(
         raise AssertionError("the program was built before the checksum was checked")
 
     monkeypatch.setattr(trainer, "make_program", built)
-    with pytest.raises(io.CheckpointError, match="corrupt checkpoint .*sha256"):
+    with pytest.raises(files.CheckpointError, match="corrupt checkpoint .*sha256"):
         trainer.train(cfg)
     assert (broken / "config.json").read_bytes() == before
     monkeypatch.undo()
@@ -260,12 +265,12 @@ def test_corrupt_checkpoint_is_a_clear_error(full_run, tmp_path):
 
     broken = tmp_path / "broken"
     shutil.copytree(full_run, broken)
-    with open(broken / io.CHECKPOINT, "r+b") as f:
+    with open(broken / checkpoint.CHECKPOINT, "r+b") as f:
         f.truncate(1000)
     cfg = trainer.resolve([f"resume={broken}", "progress=false"])
-    with pytest.raises(io.CheckpointError, match="corrupt checkpoint"):
+    with pytest.raises(files.CheckpointError, match="corrupt checkpoint"):
         trainer.train(cfg)
-    os.remove(broken / io.CHECKPOINT)
-    with pytest.raises(io.CheckpointError, match="no checkpoint"):
+    os.remove(broken / checkpoint.CHECKPOINT)
+    with pytest.raises(files.CheckpointError, match="no checkpoint"):
         trainer.train(cfg)
     assert jax.devices()[0].platform == "cpu"

@@ -1,0 +1,1 @@
+"""The command-line programs (train, eval, dream, study, report) and what they share."""

@@ -1,0 +1,374 @@
+"""One Table-1 block as one command: train each mode program, evaluate it, report.
+
+A block is one (env, obs) row group of Table 1: the default-context agents, and the
+hidden, concat and cRSSM agents of every training setting (docs/study.md). Each mode is
+one vmapped program of settings x seeds agents; default and hidden share networks, so
+they share a program. A program's ``eval.jsonl`` is written as soon as it finishes, so a
+block cut short keeps what finished, and rerunning the command resumes it program by
+program (a program with a checkpoint resumes training bit-exactly).
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import os
+import shutil
+import time
+from typing import NamedTuple
+
+from mjx_dreamer import config as C
+
+SETTINGS = "single_0,single_1,dual"
+
+
+class Program(NamedTuple):
+    """One vmapped training program of a block."""
+
+    name: str  # run dir name inside the block's out dir
+    mode: str
+    setting: str  # comma-separated settings, agents setting-major
+    seeds: int = 0  # 0 = the block's seed count
+
+
+class Block(NamedTuple):
+    env: str
+    obs: str
+    expert: str  # report normalisation: max (CartPole: 500) | measured (expert runs)
+    programs: tuple[Program, ...]
+    steps: int = 0  # env steps per agent; 0 = the paper's budget
+
+
+# cRSSM second: a block cut short still holds the paper's method and its two baselines.
+_MODES = (
+    Program("hidden", "hidden", "default," + SETTINGS),  # default agents ride along
+    Program("crssm", "crssm", SETTINGS),
+    Program("concat", "concat", SETTINGS),
+)
+BLOCKS = {
+    "cartpole-features": Block("cartpole", "features", "max", _MODES),
+    "cartpole-pixels": Block("cartpole", "pixels", "max", _MODES),
+    # The paper's appendix table: Walker at 100k steps, experts at the same budget.
+    "walker-features": Block(
+        "walker",
+        "features",
+        "measured",
+        (*_MODES, Program("experts", "hidden", "experts", seeds=5)),
+        steps=100_000,
+    ),
+}
+# Training return at which an agent counts as converged: CartPole's maximum is 500;
+# Walker has no such threshold (its convergence records the last and best returns).
+TARGETS = {"cartpole": 475.0}
+# train.py keys that each program of a block sets itself, with what to use instead.
+OWNED = {
+    "env": "choose the block (block=walker-features, ...)",
+    "obs": "choose the block (block=cartpole-pixels, ...)",
+    "mode": "each program has its own (programs=crssm,... picks programs)",
+    "setting": "each program has its own (settings=dual,... picks a slice)",
+    "run_dir": "each program trains in <out>/<program> (set out=)",
+    "resume": "rerunning the same study command resumes the block",
+}
+KEYS = {
+    "block": str,
+    "out": str,
+    "seeds": int,
+    "episodes": int,
+    "keep": str,
+    "settings": str,
+    "programs": str,
+    "infer": bool,
+    "dreams": bool,
+    "seed_set": int,
+}
+
+
+def programs(block: Block, settings: str = "", only: str = "") -> tuple[Program, ...]:
+    """The block's programs, or with settings="a,b" a slice of them: each program
+    restricted to those settings and named after them (e.g. ``crssm-single_1``), so that
+    slices run one at a time accumulate in one out folder (the CPU protocol); with
+    only="crssm,..." just those of the programs (by mode program name)."""
+    names = [p.name for p in block.programs]
+    bad = [n for n in only.split(",") if n and n not in names]
+    if bad:
+        raise C.ConfigError(f"programs: {bad} not in this block's programs {names}")
+    if only:
+        block = block._replace(
+            programs=tuple(p for p in block.programs if p.name in only.split(","))
+        )
+    if not settings:
+        return block.programs
+    want = settings.split(",")
+    known = sorted({s for p in block.programs for s in p.setting.split(",")})
+    bad = [s for s in want if s not in known]
+    if bad:
+        raise C.ConfigError(f"settings: {bad} not in this block's settings {known}")
+    out = []
+    for p in block.programs:
+        sel = [s for s in p.setting.split(",") if s in want]
+        if sel:
+            name = f"{p.name}-{'+'.join(sel)}"
+            out.append(p._replace(name=name, setting=",".join(sel)))
+    return tuple(out)
+
+
+def parse(argv: list[str]) -> tuple[dict, list[str]]:
+    """Split argv into study options and train.py overrides (validated, no jax)."""
+    opts = {
+        "block": "cartpole-features",
+        "out": "",
+        "seeds": 10,
+        "episodes": 50,
+        "keep": "",  # a folder (e.g. in results/) that gets each finished program's files
+        "settings": "",  # a slice of the block: only these training settings
+        "programs": "",  # only these of its programs (hidden, crssm, concat, experts)
+        "infer": False,  # then evaluate crssm / concat programs with the context inferred
+        "dreams": False,  # then the dream panels of crssm / concat pixel programs
+        "seed_set": 0,  # 0: the paper's seed labels; k >= 1: disjoint labels (config.py)
+    }
+    rest = []
+    for arg in argv:
+        key, _, raw = arg.partition("=")
+        if key in KEYS:
+            opts[key] = C.coerce(key, raw, KEYS[key])
+        elif key in OWNED:
+            raise C.ConfigError(f"{key}= is the block's to set: {OWNED[key]}")
+        else:
+            rest.append(arg)
+    if opts["block"] not in BLOCKS:
+        raise C.ConfigError(f"block={opts['block']!r} is not one of {list(BLOCKS)}")
+    if not 1 <= opts["seeds"] <= len(C.SEED_LABELS):
+        raise C.ConfigError(f"seeds must be 1..{len(C.SEED_LABELS)}")
+    if not 0 <= opts["seed_set"] <= 99:
+        raise C.ConfigError("seed_set must be 0..99")
+    if opts["episodes"] < 1:
+        raise C.ConfigError("episodes must be >= 1")
+    opts["out"] = opts["out"] or os.path.join("runs", "study-" + opts["block"])
+    for p in _selected(opts):  # every program's config parses
+        C.parse(program_args(opts, p, rest))
+    return opts, rest
+
+
+def _selected(opts: dict) -> tuple[Program, ...]:
+    """The programs a study command runs; a seed set k >= 1 names them <name>-set<k>."""
+    sel = programs(BLOCKS[opts["block"]], opts["settings"], opts["programs"])
+    k = opts.get("seed_set", 0)
+    return tuple(p._replace(name=f"{p.name}-set{k}") for p in sel) if k else sel
+
+
+def program_args(opts: dict, p: Program, overrides: list[str]) -> list[str]:
+    """train.py arguments of one program of the block."""
+    b = BLOCKS[opts["block"]]
+    seeds = C.seed_labels(opts["seed_set"], p.seeds or opts["seeds"])
+    # model=study unless the overrides name another preset (the CPU protocol: model=cpu).
+    preset = [] if any(a.startswith("model=") for a in overrides) else ["model=study"]
+    args = [
+        f"env={b.env}",
+        f"obs={b.obs}",
+        *preset,
+        f"mode={p.mode}",
+        f"setting={p.setting}",
+        "seeds=" + ",".join(map(str, seeds)),
+        "progress=false",
+        f"run_dir={os.path.join(opts['out'], p.name)}",
+    ]
+    if b.steps:
+        args.append(f"steps={b.steps}")
+    return args + overrides
+
+
+def convergence(run_dir: str, target: float | None) -> list[dict]:
+    """Per agent (specs.agent_specs order): first env step whose chunk return reached
+    target (None: no target, e.g. Walker), the last and the best chunk return."""
+    from mjx_dreamer.run.specs import agent_specs
+
+    rows = [json.loads(x) for x in open(os.path.join(run_dir, "metrics.jsonl"))]
+    rows = [r for r in rows if r.get("phase") == "train"]
+    cfg = C.from_dict(json.load(open(os.path.join(run_dir, "config.json"))))
+    out = []
+    for i, spec in enumerate(agent_specs(cfg)):
+        rets = [(r["env_steps"], r["per_agent"]["env/return"][i]) for r in rows]
+        rets = [(s, v) for s, v in rets if v is not None]
+        hit = None
+        if target is not None:
+            hit = next((s for s, v in rets if v >= target), None)
+        rec = {"setting": spec.setting, "seed": spec.seed}
+        if spec.context is not None:
+            rec["context"] = list(spec.context)
+        rec |= {
+            "reached_at": hit,
+            "last": rets[-1][1] if rets else None,
+            "best": max((v for _, v in rets), default=None),
+        }
+        out.append(rec)
+    return out
+
+
+def run(opts: dict, overrides: list[str]) -> dict:
+    """Train, evaluate (writing eval.jsonl per program) and report one block."""
+    from mjx_dreamer.run import checkpoint, evaluation, trainer
+
+    out, b = opts["out"], BLOCKS[opts["block"]]
+    os.makedirs(out, exist_ok=True)
+    log_path = os.path.join(out, "study.json")
+    log = json.load(open(log_path)) if os.path.exists(log_path) else {"programs": {}}
+    log.update(block=opts["block"], seeds=opts["seeds"], overrides=overrides)
+    log.setdefault("devices", []).append(_device())
+    evaluated = lambda n: os.path.exists(os.path.join(out, n, evaluation.EVAL_FILE))
+    # Random baselines once per block: the first program evaluated in it gets them.
+    have_random = any(map(evaluated, os.listdir(out)))
+    for p in _selected(opts):
+        d = os.path.join(out, p.name)
+        rec = log["programs"].setdefault(p.name, {})
+        if evaluated(p.name):
+            print(f"[study] {p.name}: evaluated already", flush=True)
+        else:
+            resume = os.path.exists(os.path.join(d, checkpoint.CHECKPOINT))
+            argv = [f"resume={d}"] if resume else program_args(opts, p, overrides)
+            print(
+                f"[study] {p.name}: {'resume' if resume else 'train'} {' '.join(argv)}"
+            )
+            t0 = time.time()
+            trainer.train(trainer.resolve(argv))
+            t1 = time.time()
+            info = evaluation.evaluate_run(
+                d, opts["episodes"], random_baseline=not have_random
+            )
+            have_random = True
+            rec.update(
+                args=argv,
+                train_seconds=rec.get("train_seconds", 0.0) + t1 - t0,
+                eval_seconds=time.time() - t1,
+                agents=info["agents"],
+                convergence=convergence(d, TARGETS.get(b.env)),
+            )
+            _write_json(log_path, log)
+            print(
+                f"[study] {p.name}: {t1 - t0:.0f} s train, {time.time() - t1:.0f} s eval"
+            )
+        if _extras(opts, p, d, rec):
+            _write_json(log_path, log)
+        if opts["keep"]:
+            keep(d, os.path.join(opts["keep"], p.name))
+            keep_dreams(d, os.path.join(opts["keep"], p.name))
+            keep(out, opts["keep"], ("study.json",))
+    # The report covers every evaluated program in out (slices run earlier too).
+    dirs = [os.path.join(out, n) for n in sorted(os.listdir(out)) if evaluated(n)]
+    rep = os.path.join(out, "report")
+    try:  # an offline GPU host may lack the report's libraries (rliable, matplotlib)
+        from mjx_dreamer.analysis import report
+    except ImportError as e:
+        cmd = f"python eval.py report {' '.join(dirs)} expert={b.expert} out={rep}"
+        print(f"[study] no report here ({e}); where it can run: {cmd}")
+        return log
+    if report.main([*dirs, f"expert={b.expert}", f"out={rep}"]) != 0:
+        raise ValueError(f"the report refused the runs in {out} (its error is above)")
+    if opts["keep"]:
+        keep(out, opts["keep"], ("study.json",))
+        shutil.copytree(rep, os.path.join(opts["keep"], "report"), dirs_exist_ok=True)
+    return log
+
+
+def _extras(opts: dict, p: Program, d: str, rec: dict) -> bool:
+    """After evaluation, as asked: the context inferred (infer=true) and the dream panels
+    (dreams=true, pixel programs) of a program whose agents read the context; each step
+    is skipped when its file exists. True if anything ran."""
+    from mjx_dreamer.agent.context import READS_CONTEXT
+    from mjx_dreamer.run import inference
+
+    ran = False
+    if p.mode not in READS_CONTEXT:
+        return ran
+    if opts["infer"] and not os.path.exists(os.path.join(d, inference.INFER_FILE)):
+        t0 = time.time()
+        info = inference.evaluate_inferred(d, episodes=opts["episodes"])
+        rec["infer_seconds"] = time.time() - t0
+        print(f"[study] {p.name}: context inferred ({info['candidates']} candidates)")
+        ran = True
+    pixels = BLOCKS[opts["block"]].obs == "pixels"
+    dreams_json = os.path.join(d, DREAMS, "dreams.json")
+    if opts["dreams"] and pixels and not os.path.exists(dreams_json):
+        from mjx_dreamer.analysis import dreams
+
+        t0 = time.time()
+        agent = dream_agent(
+            C.from_dict(json.load(open(os.path.join(d, "config.json"))))
+        )
+        summary = dreams.dream_run(d, agent=agent, out=os.path.join(d, DREAMS))
+        rec["dreams"] = {"agent": agent, "seconds": time.time() - t0}
+        rec["dreams"] |= {k: summary[k] for k in ("setting", "seed", "checkpoint_step")}
+        print(f"[study] {p.name}: dreams of agent {agent} -> {summary['out']}")
+        ran = True
+    return ran
+
+
+DREAMS = (
+    "dreams"  # a program's dream panels (dream.py's defaults: 0.1 m and 1.0 m poles)
+)
+
+
+def dream_agent(cfg: C.Config) -> int:
+    """The agent whose dreams a pixel program shows: the first trained with the dreams'
+    context dim (the last, CartPole's pole length) varied, else the first."""
+    from mjx_dreamer.run.specs import agent_specs
+
+    varied = ("single_1", "dual")  # the settings that vary the last of the two dims
+    specs = agent_specs(cfg)
+    return next((i for i, s in enumerate(specs) if s.setting in varied), 0)
+
+
+def keep_dreams(src: str, dst: str) -> None:
+    """Copy a program's dream panels (PNG strips and dreams.json, no GIFs) to dst."""
+    d = os.path.join(src, DREAMS)
+    if not os.path.isdir(d):
+        return
+    os.makedirs(os.path.join(dst, DREAMS), exist_ok=True)
+    for name in sorted(os.listdir(d)):
+        if name.endswith((".png", ".json")):
+            shutil.copy(os.path.join(d, name), os.path.join(dst, DREAMS, name))
+
+
+KEPT = ("config.json", "eval.jsonl", "metrics.jsonl", "infer.jsonl")
+
+
+def keep(src: str, dst: str, names=KEPT):
+    """Copy a run's small result files to dst, the .jsonl ones gzipped (no checkpoint)."""
+    os.makedirs(dst, exist_ok=True)
+    for name in names:
+        path = os.path.join(src, name)
+        if not os.path.exists(path):
+            continue
+        if name.endswith(".jsonl"):
+            with (
+                open(path, "rb") as f,
+                gzip.open(os.path.join(dst, name + ".gz"), "wb") as g,
+            ):
+                shutil.copyfileobj(f, g)
+        else:
+            shutil.copy(path, os.path.join(dst, name))
+
+
+def _device() -> dict:
+    """Where this (part of the) block ran: card, commit, start time."""
+    import subprocess
+
+    import jax
+
+    # A copied tree without .git (a GPU host) passes its commit in GIT_COMMIT.
+    git = ["git", "rev-parse", "HEAD"]
+    commit = (
+        os.environ.get("GIT_COMMIT")
+        or subprocess.run(git, capture_output=True, text=True).stdout.strip()
+    )
+    return {
+        "device": jax.devices()[0].device_kind,
+        "count": jax.device_count(),
+        "commit": commit or "unknown",
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    }
+
+
+def _write_json(path: str, obj) -> None:
+    from mjx_dreamer.run import files
+
+    files.atomic_write(path, (json.dumps(obj, indent=1) + "\n").encode())

@@ -1,0 +1,157 @@
+"""The dream programs (paper Fig. 5, docs/method.md 8.3): collect episodes, then imagine.
+
+Episodes run with the trained policy in their factual context; the posterior runs over
+the first ``post_steps`` rows, then the prior rolls open-loop with the recorded actions.
+The conditioning context (factual, extrapolated or counterfactual) replaces the factual
+one for inference and imagination, encoder input included (concat); obs stay factual.
+Rendering and measuring the dreams: analysis/dreams.py.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_dreamer.agent.transition import Transition
+from mjx_dreamer.loop import rollout
+
+Array = jax.Array
+
+
+def parse_contexts(spec: str, space, dim: int) -> np.ndarray:
+    """'0.1,1.0' (values of dim, others default) or '9.8:0.1,...' (full) -> [K, C]."""
+    out = []
+    for item in (s.strip() for s in spec.split(",")):
+        if not item:
+            continue
+        try:
+            vals = [float(v) for v in item.split(":")]
+        except ValueError:
+            raise ValueError(f"context {item!r} is not a number or g:l") from None
+        if len(vals) == 1:
+            vals = [vals[0] if i == dim else v for i, v in enumerate(space.defaults)]
+        out.append(vals)
+    if not out:
+        raise ValueError(f"no context in {spec!r}")
+    return space.validate(np.asarray(out))
+
+
+class Plan(NamedTuple):
+    """What to dream: physical contexts and (factual f, conditioning k) index pairs."""
+
+    factual: np.ndarray  # [F, C]
+    conds: np.ndarray  # [K, C] factual first, then the counterfactual extras
+    pairs: tuple[tuple[int, int], ...]  # every f with every k ('none': k == f only)
+    episodes: int
+    post_steps: int
+    steps: int
+
+
+def make_plan(
+    space,
+    contexts: str = "0.1,1.0",
+    counterfactual: str = "",
+    dim: str = "",
+    episodes: int = 2,
+    post_steps: int = 5,
+    steps: int = 100,
+) -> Plan:
+    """Validated Plan from the CLI strings (dim: name or index, default the last)."""
+    if post_steps < 1 or steps <= post_steps or episodes < 1:
+        raise ValueError("need post_steps >= 1, steps > post_steps and episodes >= 1")
+    idx = [str(i) for i in range(space.dim)]
+    if dim and dim not in space.names and dim not in idx:
+        raise ValueError(f"dim={dim!r} is not one of {list(space.names)} (or an index)")
+    d = space.names.index(dim) if dim in space.names else int(dim or space.dim - 1)
+    factual = parse_contexts(contexts, space, d)
+    conds = list(factual)
+    if counterfactual not in ("", "none"):
+        conds += list(parse_contexts(counterfactual, space, d))
+    conds = np.asarray(list(dict.fromkeys(tuple(map(float, c)) for c in conds)))
+    keep = lambda f, k: counterfactual != "none" or np.allclose(conds[k], factual[f])
+    F, K = len(factual), len(conds)
+    pairs = tuple((f, k) for f in range(F) for k in range(K) if keep(f, k))
+    return Plan(factual, conds.astype(np.float32), pairs, episodes, post_steps, steps)
+
+
+class CollectCarry(NamedTuple):
+    """The episode collection scan's carry (leaves [N, ...])."""
+
+    act: rollout.ActCarry
+    done: Array  # [N] bool: the env's first episode has ended
+
+
+def make_collect(env, agent, steps: int, deterministic: bool = False):
+    """Jitted (params, pools [N, 1, C], key) -> (rows [N, T], valid [N, T]).
+
+    rows are replay rows (normalised context); valid marks the rows up to and including
+    each env's first is_last (the episode).
+    """
+    step = rollout.make_step(env, agent, deterministic=deterministic)
+
+    def collect(params, pools: Array, key: Array):
+        k_reset, k_loop = jax.random.split(key)
+
+        def body(c: CollectCarry, k: Array) -> tuple[CollectCarry, tuple]:
+            act, row = step(params, c.act, k)
+            return CollectCarry(act, c.done | row.is_last), (row, ~c.done)
+
+        n = pools.shape[0]
+        init = CollectCarry(
+            rollout.initial(env, agent, params, k_reset, pools), jnp.zeros((n,), bool)
+        )
+        keys = jax.random.split(k_loop, steps)
+        _, (rows, valid) = jax.lax.scan(body, init, keys)
+        return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), (rows, valid))
+
+    return jax.jit(collect)
+
+
+def make_dream(wm, post_steps: int):
+    """Jitted (wm params, rows [B, T] with normalised conditioning c, key) -> [B, T].
+
+    Returns {"image" [B, T, 64, 64, 3] | "obs" [B, T, O] (+ "context"), "cont" [B, T]};
+    rows t < post_steps are posterior states, the rest imagined from the last posterior.
+    """
+    P = post_steps
+
+    def dream(params, rows: Transition, key: Array) -> dict[str, Array]:
+        k_post, k_imag = jax.random.split(key)
+        B, T = rows.is_first.shape
+        post = wm.observe(params, jax.tree.map(lambda x: x[:, :P], rows), k_post)
+        start = jax.tree.map(lambda x: x[:, -1], post)
+        ctx = rows.context[:, 0]
+        # The step into o_t consumes a_{t-1}: rows P-1 .. T-2 (the authors' report code
+        # fed a_t, a one-step offset we do not reproduce).
+        actions = jnp.swapaxes(rows.action[:, P - 1 : T - 1], 0, 1)
+        imag = wm.imagine_with_actions(params, start, actions, ctx, k_imag)  # [H, B]
+        cat = lambda p, i: jnp.concatenate([p, jnp.swapaxes(i, 0, 1)], 1)
+        states = jax.tree.map(cat, post, imag)
+        c = jnp.broadcast_to(ctx[:, None], (B, T, ctx.shape[-1]))
+        out = wm.decode(params, states, c)
+        out["cont"] = wm.cont(params, states, c)
+        return out
+
+    return jax.jit(dream)
+
+
+def dream_batch(env, agent, params, plan: Plan, key: Array, deterministic=False):
+    """Collect [F*E, T] episodes, dream pair i's episode e at row i*E+e -> host arrays.
+
+    Returns (rows [F*E, T] with normalised context, valid [F*E, T], decoded [pairs*E, T]).
+    """
+    E = plan.episodes
+    collect = make_collect(env, agent, plan.steps, deterministic)
+    pools = jnp.repeat(jnp.asarray(plan.factual), E, axis=0)[:, None, :]  # [F*E, 1, C]
+    rows, valid = collect(params, pools, jax.random.fold_in(key, 0))
+    src = np.asarray([f * E + e for f, _ in plan.pairs for e in range(E)])
+    cond = np.asarray([k for _, k in plan.pairs for _ in range(E)])
+    ctx = env.contexts.normalize(jnp.asarray(plan.conds))[cond]
+    batch = jax.tree.map(lambda x: x[src], rows)
+    batch = batch._replace(context=jnp.broadcast_to(ctx[:, None], batch.context.shape))
+    dream = make_dream(agent.wm, plan.post_steps)
+    dec = dream(params.wm, batch, jax.random.fold_in(key, 1))
+    return jax.device_get((rows, valid, dec))

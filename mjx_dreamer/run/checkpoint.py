@@ -1,0 +1,136 @@
+"""Checkpoints: a pytree's arrays and metadata in one atomic, sha256-checked flax msgpack.
+
+jax, flax and the replay module are imported inside the functions that need them, so the
+entry scripts can check a run directory with this module before jax starts (seconds).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any, NamedTuple
+
+from mjx_dreamer.run.files import CheckpointError, _read, unverified, write_checked
+
+CHECKPOINT = "checkpoint.msgpack"
+AGENT_FILE = "agent.msgpack"  # the parameters alone: what evaluation and dreams read
+
+
+def acting_file(run_dir: str) -> str:
+    """The file evaluation and dreams read: the agent file, else (older runs) the checkpoint."""
+    agent = os.path.join(run_dir, AGENT_FILE)
+    return agent if os.path.isfile(agent) else os.path.join(run_dir, CHECKPOINT)
+
+
+class Stored(NamedTuple):
+    """A checkpoint read from disk and verified, not yet fitted to a template."""
+
+    path: str
+    meta: dict
+    leaves: dict  # {"0": np.ndarray, ...} in the tree's flatten order
+
+
+def read_checkpoint(run_dir: str, name: str = CHECKPOINT) -> Stored:
+    """Read and verify a run's checkpoint file `name` (before building anything)."""
+    from flax import serialization
+
+    path = os.path.join(run_dir, name)
+    payload, verified = _read(path, "checkpoint")
+    try:
+        tree = serialization.msgpack_restore(payload)
+        meta, leaves = json.loads(tree["meta"]), tree["leaves"]
+    except Exception as e:  # msgpack raises many types on truncated data
+        raise CheckpointError(
+            f"corrupt checkpoint {path}: {type(e).__name__}"
+        ) from None
+    if not verified:  # only a file that decodes is worth the warning
+        unverified(path, "checkpoint")
+    return Stored(path, meta, leaves)
+
+
+def save_checkpoint(run_dir: str, tree: Any, meta: dict, name: str = CHECKPOINT) -> str:
+    """Save a pytree (e.g. the batched Runner) and its metadata atomically as `name`, checksummed.
+
+    Every process must call it (the agent shards are gathered); process 0 writes.
+    """
+    import jax
+    from flax import serialization
+
+    from mjx_dreamer.run import sharding
+
+    leaves = jax.tree.leaves(sharding.to_host(tree))
+    path = os.path.join(run_dir, name)
+    if sharding.is_main():
+        stored = {str(i): x for i, x in enumerate(leaves)}
+        payload = {"meta": json.dumps(meta), "leaves": stored}
+        write_checked(path, serialization.msgpack_serialize(payload))
+    return path
+
+
+def load_checkpoint(
+    run_dir: str, template: Any, stored: Stored | None = None, name: str = CHECKPOINT
+) -> tuple[Any, dict]:
+    """Restore a pytree shaped like `template` (arrays or ShapeDtypeStructs) and its meta.
+
+    `template` may be a function of the stored meta that returns the template;
+    `stored` is a read_checkpoint result (default: read it now).
+    """
+    import jax
+
+    path, meta, leaves_in = stored or read_checkpoint(run_dir, name)
+    if callable(template):
+        template = template(meta)
+    specs, treedef = jax.tree.flatten(template)
+    if len(leaves_in) != len(specs):
+        raise CheckpointError(
+            f"checkpoint {path} has {len(leaves_in)} arrays, the config expects {len(specs)}"
+        )
+    leaves = []
+    for i, spec in enumerate(specs):
+        x = leaves_in.get(str(i))
+        if x is None or x.shape != spec.shape or x.dtype != spec.dtype:
+            got = None if x is None else (x.shape, x.dtype)
+            raise CheckpointError(
+                f"checkpoint {path} does not match the config (array {i}: "
+                f"{got} vs {(spec.shape, spec.dtype)})"
+            )
+        leaves.append(x)
+    return jax.tree.unflatten(treedef, leaves), meta
+
+
+def save_runner(run_dir: str, runner, meta: dict) -> None:
+    """Checkpoint the runner with only the written rows of each replay ring."""
+    import jax
+
+    from mjx_dreamer.loop import replay as rb
+    from mjx_dreamer.run import sharding
+
+    host = sharding.to_host(runner)
+    replay = rb.trim(host.replay)
+    rows = jax.tree.leaves(replay.data)[0].shape[1]
+    save_checkpoint(run_dir, host._replace(replay=replay), meta | {"rows": rows})
+
+
+def load_runner(run_dir: str, template, stored: Stored | None = None):
+    """Restore a `save_runner` checkpoint into `template`'s shapes (its ring may be larger)."""
+    import jax
+
+    from mjx_dreamer.loop import replay as rb
+
+    ring = template.replay.data
+    capacity = jax.tree.leaves(ring)[0].shape[1]
+
+    def fitted(meta: dict):  # older checkpoints hold the whole ring
+        rows = meta.get("rows", capacity)
+        if rows > capacity:
+            raise CheckpointError(
+                f"checkpoint in {run_dir} holds {rows} replay rows per env, more than "
+                f"this config's ring of {capacity}"
+            )
+        cut = lambda s: jax.ShapeDtypeStruct((s.shape[0], rows, *s.shape[2:]), s.dtype)
+        return template._replace(
+            replay=template.replay.replace(data=jax.tree.map(cut, ring))
+        )
+
+    runner, meta = load_checkpoint(run_dir, fitted, stored)
+    return runner._replace(replay=rb.untrim(runner.replay, capacity)), meta
