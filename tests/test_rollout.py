@@ -1,4 +1,5 @@
-"""The shared acting step (mjx_dreamer/rollout.py) on CartPole with a debug agent (CPU)."""
+"""The one acting step and episode engine (mjx_dreamer/loop/rollout.py) on CartPole with a
+debug agent (CPU)."""
 
 import functools
 
@@ -104,9 +105,10 @@ def test_step_row_is_the_replay_row():
     space = env.contexts
     pools = jnp.asarray(_contexts(env)[0][:2]).repeat(3, 0)[:, None, :]  # [6, 1, C]
     # Jitted: op by op, the MJX reset alone takes about a minute on 2 cores.
-    initial = jax.jit(functools.partial(rollout.initial, env, agent))
+    policy = rollout.agent_policy(env, agent)
+    initial = jax.jit(functools.partial(rollout.initial, env, policy))
     carry = initial(one, jax.random.PRNGKey(1), pools)
-    step = jax.jit(rollout.make_step(env, agent))
+    step = jax.jit(rollout.make_step(env, policy))
     # An env on its last row: its action is stored as zero, the carry keeps the chosen one.
     st = carry.env_state
     carry = carry._replace(env_state=st.replace(is_last=st.is_last.at[0].set(True)))
@@ -120,7 +122,7 @@ def test_step_row_is_the_replay_row():
         nxt.env_state.is_first[1:].any()
     )
     # The random policy leaves the policy carry as it was.
-    rand = jax.jit(rollout.make_step(env, agent, random_policy=True))
+    rand = jax.jit(rollout.make_step(env, rollout.random_policy(agent)))
     same, _ = rand(one, carry, jax.random.PRNGKey(3))
     for a, b in zip(
         jax.tree.leaves(same.policy), jax.tree.leaves(carry.policy), strict=True

@@ -77,35 +77,20 @@ def make_plan(
     return Plan(factual, conds.astype(np.float32), pairs, episodes, post_steps, steps)
 
 
-class CollectCarry(NamedTuple):
-    """The episode collection scan's carry (leaves [N, ...])."""
-
-    act: rollout.ActCarry
-    done: Array  # [N] bool: the env's first episode has ended
-
-
 def make_collect(env, agent, steps: int, deterministic: bool = False):
     """Jitted (params, pools [N, 1, C], key) -> (rows [N, T], valid [N, T]).
 
     rows are replay rows (normalised context); valid marks the rows up to and including
     each env's first is_last (the episode).
     """
-    step = rollout.make_step(env, agent, deterministic=deterministic)
+    policy = rollout.agent_policy(env, agent, deterministic)
+    step = rollout.make_step(env, policy)
 
     def collect(params, pools: Array, key: Array):
         k_reset, k_loop = jax.random.split(key)
-
-        def body(c: CollectCarry, k: Array) -> tuple[CollectCarry, tuple]:
-            act, row = step(params, c.act, k)
-            return CollectCarry(act, c.done | row.is_last), (row, ~c.done)
-
-        n = pools.shape[0]
-        init = CollectCarry(
-            rollout.initial(env, agent, params, k_reset, pools), jnp.zeros((n,), bool)
-        )
-        keys = jax.random.split(k_loop, steps)
-        _, (rows, valid) = jax.lax.scan(body, init, keys)
-        return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), (rows, valid))
+        act0 = rollout.initial(env, policy, params, k_reset, pools)
+        out = rollout.run_episodes(step, params, act0, k_loop, steps, record=True)
+        return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), (out.rows, out.valid))
 
     return jax.jit(collect)
 

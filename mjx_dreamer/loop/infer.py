@@ -31,6 +31,7 @@ import numpy as np
 
 from mjx_dreamer.agent.rssm import RSSMState
 from mjx_dreamer.agent.world_model import WorldModel
+from mjx_dreamer.loop.rollout import Policy
 
 Array = jax.Array
 ESTIMATES = ("mean", "argmax")
@@ -213,15 +214,11 @@ class InferredCarry(NamedTuple):
     record: EstimateRecord
 
 
-class InferredPolicy(NamedTuple):
-    """Record of pure functions acting with an inferred context."""
-
-    init: Callable  # (agent_state, candidates [K, C], n) -> InferredCarry
-    act: Callable  # (agent_state, candidates, carry, env_state, key, det) -> (carry, a)
-
-
-def make_inferred_policy(agent, spec: InferSpec, fallback: Array) -> InferredPolicy:
-    """Wrap agent.act: infer c from the stream, act with it; fallback [C] during warmup."""
+def make_inferred_policy(
+    agent, spec: InferSpec, fallback: Array, deterministic: bool = False
+) -> Policy:
+    """The agent acting on a context inferred from the episode so far (extra: the
+    candidates [K, C]); fallback [C] during warmup. A rollout Policy."""
     inf = make_inference(agent.wm, check_spec(spec))
     S = len(spec.record_steps)
     record_steps = jnp.asarray(spec.record_steps, jnp.int32)
@@ -237,7 +234,7 @@ def make_inferred_policy(agent, spec: InferSpec, fallback: Array) -> InferredPol
             agent.initial_carry(state, n), inf.init(state.wm, candidates, n), record
         )
 
-    def act(state, candidates, carry: InferredCarry, st, key, deterministic=False):
+    def act(state, candidates, carry: InferredCarry, st, key):
         """One env row st (EnvState [N]) -> (carry, action [N, A]); st.context unused."""
         # Its own key stream: agent.act gets `key` exactly as with a given context.
         k_inf = jax.random.fold_in(key, 0x1F)
@@ -267,4 +264,4 @@ def make_inferred_policy(agent, spec: InferSpec, fallback: Array) -> InferredPol
         )
         return InferredCarry(pc, icarry, record), action
 
-    return InferredPolicy(init, act)
+    return Policy(init, act)

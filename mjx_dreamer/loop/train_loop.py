@@ -67,14 +67,15 @@ def make_program(cfg: Config, env: Env) -> Program:
     n = cfg.env.num_envs
     t = cfg.train
     capacity = max(-(-cfg.capacity // n), t.length + 1)
-    policy_step = rollout.make_step(env, agent)
-    random_step = rollout.make_step(env, agent, random_policy=True)
+    policy = rollout.agent_policy(env, agent)
+    policy_step = rollout.make_step(env, policy)
+    random_step = rollout.make_step(env, rollout.random_policy(agent))
 
     def init(key: Array, pool: Array) -> Runner:
         k_agent, k_env, k_loop = jax.random.split(jax.random.fold_in(key, 2), 3)
         state = agent.init(k_agent)
         pools = jnp.broadcast_to(pool, (n, *pool.shape))  # every env walks one pool
-        act = rollout.initial(env, agent, state, k_env, pools)
+        act = rollout.initial(env, policy, state, k_env, pools)
         # The ring's rows are shaped like a step's row (traced for shapes only).
         _, row = jax.eval_shape(policy_step, state, act, k_env)
         return Runner(

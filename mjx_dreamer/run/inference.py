@@ -102,7 +102,7 @@ def evaluate_inferred(
     contexts = np.broadcast_to(grid, (len(specs), *grid.shape))
     keys = jax.random.split(jax.random.PRNGKey(seed), len(specs))
     fallback = space.normalize(np.asarray(space.defaults, np.float32))
-    policy = infer.make_inferred_policy(run.agent, spec, fallback)
+    policy = infer.make_inferred_policy(run.agent, spec, fallback, deterministic)
     evaluate = make_evaluate(
         env, run.agent, episodes, deterministic, mesh=run.mesh, infer=policy
     )
