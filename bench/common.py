@@ -1,12 +1,17 @@
-"""Shared bits of the benchmark scripts: provenance and the result file."""
+"""Shared bits of the benchmark scripts: their options, provenance and the result file."""
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import datetime
 import json
 import os
 import subprocess
 import sys
+from typing import NoReturn
+
+from mjx_dreamer.config import options
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -37,3 +42,129 @@ def write_result(out_dir: str, name: str, device, payload: dict) -> str:
     with open(path, "w") as f:
         json.dump(record, f, indent=1)
     return path
+
+
+HELP_WORDS = ("-h", "--help")
+
+
+def usage(cls, doc: str, rest: bool = False, words: str = "") -> str:
+    """A bench script's --help: its docstring's first paragraph, then its options."""
+    script = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else "<script>"
+    line = f"usage: python bench/{script}"
+    line += f" {words}" if words else ""
+    line += " [key=value ...]"
+    line += " [train.py config overrides: key=value ...]" if rest else ""
+    return "\n".join(
+        [
+            doc.strip().split("\n\n")[0],
+            "",
+            line,
+            "",
+            "options (key=default, meaning; also --key value, --key=value, --flag, "
+            "--no-flag):",
+            *options.help_lines(cls),
+        ]
+    )
+
+
+def refuse(message) -> NoReturn:
+    """Bad input: one line `error: ...` on stderr, exit 2."""
+    print(f"error: {' '.join(str(message).split())}", file=sys.stderr)
+    sys.exit(2)
+
+
+@contextlib.contextmanager
+def refusing_bad_input():
+    """Inside: a ConfigError (e.g. a bad config override given to C.parse) is refused
+    as one line, exit 2."""
+    try:
+        yield
+    except options.ConfigError as e:
+        refuse(e)
+
+
+def _unknown_option(cls, argv: list[str]) -> options.ConfigError | None:
+    """With rest=True the framework passes an unknown --option on to the config
+    overrides: the error for the first one (the values of --key value skipped)."""
+    tps = options.hints(cls)
+    args = iter(argv)
+    for a in args:
+        if not a.startswith("--") or len(a) == 2:
+            continue
+        body = a[2:]
+        key = body.split("=", 1)[0].replace("-", "_")
+        if key in tps:
+            if "=" not in body and tps[key] is not bool:
+                next(args, None)
+        elif "=" in body or tps.get(key.removeprefix("no_")) is not bool:
+            extra = options.did_you_mean(key, list(tps), cutoff=0.5)
+            return options.ConfigError(
+                f"unknown option {options.short(a)!r}{extra} (see --help)"
+            )
+    return None
+
+
+def _take_repeated(
+    argv: list[str], names: tuple[str, ...]
+) -> tuple[list[str], dict[str, tuple[str, ...]]]:
+    """(argv without them, {name: values}) for the options that may be given several
+    times (--name v, --name=v, name=v), each value kept whole (commas included)."""
+    values: dict[str, list[str]] = {n: [] for n in names}
+    left: list[str] = []
+    args = iter(argv)
+    for a in args:
+        dashed = a.startswith("--")
+        key, eq, raw = (a[2:] if dashed else a).partition("=")
+        key = key.replace("-", "_") if dashed else key
+        if key not in values or not (eq or dashed):
+            left.append(a)
+            continue
+        if not eq:
+            raw = next(args, None)
+            if raw is None:
+                raise options.ConfigError(f"{a} needs a value")
+        values[key].append(raw)
+    return left, {n: tuple(v) for n, v in values.items() if v}
+
+
+def parse_options(
+    cls,
+    argv: list[str] | None,
+    doc: str,
+    rest: bool = False,
+    positional: bool = False,
+    *,
+    words: str = "",
+    repeated: tuple[str, ...] = (),
+    required: tuple[str, ...] = (),
+) -> options.Parsed:
+    """A bench script's command line (argv None: sys.argv[1:]) -> options.parse(cls,
+    ...)'s Parsed(options, words, rest, given).
+
+    -h / --help prints usage(...) and exits 0; bad input (an unknown key, a bad value)
+    prints one line `error: ...` and exits 2. rest: key=value pairs that are not the
+    options' pass through (train.py's config overrides); positional: words without
+    '=' are kept (words names them in the usage line); repeated: tuple[str, ...]
+    fields whose option may be given several times, one value each; required: fields
+    that must be given.
+    """
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if any(a in HELP_WORDS for a in argv):
+        print(usage(cls, doc, rest, words))
+        sys.exit(0)
+    try:
+        if rest and (e := _unknown_option(cls, argv)) is not None:
+            raise e
+        argv, many = _take_repeated(argv, repeated)
+        got = options.parse(cls, argv, positional=positional, rest=rest)
+        if many:
+            opts = dataclasses.replace(got.options, **many)
+            got = got._replace(options=opts, given=got.given | set(many))
+        missing = [n for n in required if n not in got.given]
+        if missing:
+            raise options.ConfigError(
+                f"give {' and '.join(f'{n}=...' for n in missing)} (see --help)"
+            )
+    except options.ConfigError as e:
+        refuse(e)
+    return got

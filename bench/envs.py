@@ -9,7 +9,7 @@ timed calls after one warm-up call). Not a test.
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import datetime
 import json
 import os
@@ -19,6 +19,8 @@ import sys
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# `python bench/<script>.py`: the repository first (bench/envs.py is not envs).
+sys.path.insert(0, ROOT)
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -26,8 +28,9 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from mujoco import rollout as mj_rollout  # noqa: E402
 
-from bench.common import git_commit  # noqa: E402
+from bench.common import git_commit, parse_options  # noqa: E402
 from envs.episode import make_env  # noqa: E402
+from mjx_dreamer.config.options import opt  # noqa: E402
 
 SUBSTEPS = {"walker": 10, "cartpole": 1}  # C physics steps per control step
 
@@ -142,24 +145,23 @@ def bench_c(name, batch, repeats, threads, budget):
     return batch * nstep / sub / statistics.median(runs[1:])
 
 
+@dataclasses.dataclass(frozen=True)
+class Options:
+    envs: str = opt("walker,cartpole", "envs to time, comma-separated")
+    batches: str = opt("16,64,256,1024,4096,8192", "batch sizes, comma-separated")
+    steps: int = opt(100, "control steps per timed call")
+    repeats: int = opt(3, "timed calls after one warm-up call (median)")
+    modes: str = opt("env,physics", "MJX variants: env,physics")
+    c_threads: int = opt(os.cpu_count() or 1, "threads of the C MuJoCo rollout")
+    c_budget: int = opt(400_000, "C physics steps per call")
+    no_c: bool = opt(False, "skip the C MuJoCo rollout")
+    no_render: bool = opt(False, "skip the renderer")
+    out: str = opt(os.path.join(ROOT, "bench", "results"), "folder of the JSON")
+    suffix: str = opt("", "appended to the JSON file name")
+
+
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--envs", default="walker,cartpole")
-    p.add_argument("--batches", default="16,64,256,1024,4096,8192")
-    p.add_argument(
-        "--steps", type=int, default=100, help="control steps per timed call"
-    )
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--modes", default="env,physics", help="MJX variants: env,physics")
-    p.add_argument("--c-threads", type=int, default=os.cpu_count() or 1)
-    p.add_argument(
-        "--c-budget", type=int, default=400_000, help="C physics steps per call"
-    )
-    p.add_argument("--no-c", action="store_true")
-    p.add_argument("--no-render", action="store_true")
-    p.add_argument("--out", default=os.path.join(ROOT, "bench", "results"))
-    p.add_argument("--suffix", default="", help="appended to the JSON file name")
-    args = p.parse_args(argv)
+    args = parse_options(Options, argv, __doc__).options
     batches = [int(b) for b in args.batches.split(",")]
     modes = [m for m in args.modes.split(",") if m]
     try:

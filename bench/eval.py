@@ -8,18 +8,24 @@ Prints a table and writes bench/results/eval-<platform>-<date>.json.
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import os
+import sys
 import time
 
-import jax
-import numpy as np
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# `python bench/<script>.py`: the repository first (bench/envs.py is not envs).
+sys.path.insert(0, ROOT)
 
-import envs
-from bench.common import write_result
-from mjx_dreamer import config as C
-from mjx_dreamer.agent.dreamer import make_agent
-from mjx_dreamer.loop.evaluate import make_evaluate
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+import envs  # noqa: E402
+from bench.common import parse_options, refusing_bad_input, write_result  # noqa: E402
+from mjx_dreamer import config as C  # noqa: E402
+from mjx_dreamer.agent.dreamer import make_agent  # noqa: E402
+from mjx_dreamer.config.options import opt  # noqa: E402
+from mjx_dreamer.loop.evaluate import make_evaluate  # noqa: E402
 
 
 def measure(cfg: C.Config, env, agents: int, episodes: int, steps: int | None) -> dict:
@@ -58,18 +64,20 @@ def measure(cfg: C.Config, env, agents: int, episodes: int, steps: int | None) -
     }
 
 
+@dataclasses.dataclass(frozen=True)
+class Options:
+    env: str = opt("walker", "the env preset (env=...)")
+    agents: str = opt("1,10", "agent counts G to time, comma-separated")
+    episodes: int = opt(50, "episodes per context")
+    steps: int = opt(0, "cap episode length (CPU runs; 0: full episodes)")
+    out: str = opt(os.path.join(os.path.dirname(__file__), "results"), "JSON folder")
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--env", default="walker")
-    ap.add_argument("--agents", default="1,10")
-    ap.add_argument("--episodes", type=int, default=50)
-    ap.add_argument(
-        "--steps", type=int, default=0, help="cap episode length (CPU runs)"
-    )
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
-    ap.add_argument("overrides", nargs="*")
-    args = ap.parse_args()
-    cfg = C.parse([f"env={args.env}", *args.overrides])
+    got = parse_options(Options, None, __doc__, rest=True)
+    args, overrides = got.options, got.rest
+    with refusing_bad_input():
+        cfg = C.parse([f"env={args.env}", *overrides])
     env = envs.from_config(cfg.env)
     dev = jax.devices()[0]
     rows = [
@@ -77,7 +85,7 @@ def main() -> None:
         for g in args.agents.split(",")
     ]
     print(
-        f"device: {dev.device_kind}  env: {args.env}  config: {' '.join(args.overrides) or 'paper'}"
+        f"device: {dev.device_kind}  env: {args.env}  config: {' '.join(overrides) or 'paper'}"
     )
     print(
         f"{'agents':>6} {'contexts':>8} {'episodes':>8} {'steps':>6} {'compile s':>9} "

@@ -13,19 +13,24 @@ agent batch in --measured, scaled by each cell's FLOPs against the measured cell
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import os
+import sys
 
-import jax
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# `python bench/<script>.py`: the repository first (bench/envs.py is not envs).
+sys.path.insert(0, ROOT)
 
-import envs
-from bench.common import write_result
-from bench.train import PEAK_TFLOPS, update_flops
-from mjx_dreamer import config as C
-from mjx_dreamer.loop.train_loop import make_program
-from mjx_dreamer.run.rundir import training_pools
+import jax  # noqa: E402
+
+import envs  # noqa: E402
+from bench.common import parse_options, write_result  # noqa: E402
+from bench.train import PEAK_TFLOPS, update_flops  # noqa: E402
+from mjx_dreamer import config as C  # noqa: E402
+from mjx_dreamer.config.options import opt  # noqa: E402
+from mjx_dreamer.loop.train_loop import make_program  # noqa: E402
+from mjx_dreamer.run.agents import training_pools  # noqa: E402
 
 MAIN_RUNS = 100  # (1 default + 3 settings x 3 modes) x 10 seeds, per task and modality
 EXPERT_RUNS = 21 * 5  # featurized only
@@ -41,13 +46,14 @@ def paper_update_flops(env_name: str, obs: str) -> float:
     return update_flops(program, jax.eval_shape(program.init, keys, pools), cfg)
 
 
+@dataclasses.dataclass(frozen=True)
+class Options:
+    measured: str = opt("", "a python -m bench.train GPU JSON (required)")
+    out: str = opt(os.path.join(os.path.dirname(__file__), "results"), "JSON folder")
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument(
-        "--measured", required=True, help="a python -m bench.train GPU JSON"
-    )
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
-    args = ap.parse_args()
+    args = parse_options(Options, None, __doc__, required=("measured",)).options
     with open(args.measured) as f:
         measured = json.load(f)
     best = max(measured["rows"], key=lambda r: r["updates_per_s_total"])

@@ -10,7 +10,7 @@ each inferred-context program. Prints a table and writes bench/results/infer-cos
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import os
 import sys
 import time
@@ -21,9 +21,10 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
-from bench.common import write_result  # noqa: E402
+from bench.common import parse_options, refusing_bad_input, write_result  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
 from mjx_dreamer.agent.dreamer import make_agent  # noqa: E402
+from mjx_dreamer.config.options import opt  # noqa: E402
 from mjx_dreamer.loop import infer  # noqa: E402
 from mjx_dreamer.loop.evaluate import make_evaluate  # noqa: E402
 
@@ -41,19 +42,23 @@ def _time(fn, *args, repeats: int) -> tuple[float, float]:
     return first, best
 
 
+@dataclasses.dataclass(frozen=True)
+class Options:
+    env: str = opt("cartpole", "the env preset (env=...)")
+    setting: str = opt("single_1", "the training setting the candidates vary")
+    points: str = opt("5,11,21", "candidates per context dimension, comma-separated")
+    episodes: int = opt(10, "episodes per context")
+    steps: int = opt(100, "steps per episode")
+    repeats: int = opt(2, "timed compiled calls (best)")
+    suffix: str = opt("", "appended to the JSON file name")
+    out: str = opt(os.path.join(os.path.dirname(__file__), "results"), "JSON folder")
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--env", default="cartpole")
-    ap.add_argument("--setting", default="single_1")
-    ap.add_argument("--points", default="5,11,21")
-    ap.add_argument("--episodes", type=int, default=10)
-    ap.add_argument("--steps", type=int, default=100)
-    ap.add_argument("--repeats", type=int, default=2)
-    ap.add_argument("--suffix", default="")
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
-    ap.add_argument("overrides", nargs="*")
-    args = ap.parse_args()
-    cfg = C.parse([f"env={args.env}", *args.overrides])
+    got = parse_options(Options, None, __doc__, rest=True)
+    args, overrides = got.options, got.rest
+    with refusing_bad_input():
+        cfg = C.parse([f"env={args.env}", *overrides])
     env = envs.make(cfg.env.name, cfg.env.obs, cfg.env.dynamics)
     space = env.contexts
     agent = make_agent(
@@ -88,7 +93,7 @@ def main() -> None:
     print(
         f"device: {dev.device_kind}  env: {args.env}  setting: {args.setting}  "
         f"{len(grid)} contexts x {args.episodes} episodes x {args.steps} steps  "
-        f"config: {' '.join(args.overrides) or 'paper'}"
+        f"config: {' '.join(overrides) or 'paper'}"
     )
     print(f"{'K':>4} {'first s':>8} {'run s':>8} {'us/env step':>12} {'x given':>8}")
     for r in rows:
@@ -102,7 +107,7 @@ def main() -> None:
         contexts=len(grid),
         episodes=args.episodes,
         steps=args.steps,
-        overrides=args.overrides,
+        overrides=overrides,
         rows=rows,
     )
     name = f"infer-cost-{args.env}{args.suffix}"

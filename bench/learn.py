@@ -12,15 +12,18 @@ writes bench/results/learn-<name>-<platform>-<date>.json.
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import os
 import subprocess
 import sys
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# `python bench/<script>.py`: the repository first (bench/envs.py is not envs).
+sys.path.insert(0, ROOT)
 
-from bench.common import write_result  # noqa: E402
+from bench.common import parse_options, write_result  # noqa: E402
+from mjx_dreamer.config.options import opt  # noqa: E402
 from mjx_dreamer.run import files  # noqa: E402
 
 
@@ -87,15 +90,24 @@ def run_preset(label: str, args: list[str], minutes: float, out_dir: str) -> dic
     }
 
 
+@dataclasses.dataclass(frozen=True)
+class Options:
+    name: str = opt(
+        "", "name of the study: runs/learn/<name>, learn-<name>.json (required)"
+    )
+    minutes: float = opt(10.0, "wall budget per preset")
+    target: float = opt(475.0, "the return whose first reaching is reported")
+    preset: tuple[str, ...] = opt(
+        (), "'label: k=v ...' (train.py arguments); repeat for more (required)"
+    )
+    runs: str = opt(os.path.join(ROOT, "runs", "learn"), "folder of the run dirs")
+    out: str = opt(os.path.join(ROOT, "bench", "results"), "folder of the JSON")
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--name", required=True)
-    ap.add_argument("--minutes", type=float, default=10.0)
-    ap.add_argument("--target", type=float, default=475.0)
-    ap.add_argument("--preset", action="append", required=True, help="'label: k=v ...'")
-    ap.add_argument("--runs", default=os.path.join(ROOT, "runs", "learn"))
-    ap.add_argument("--out", default=os.path.join(ROOT, "bench", "results"))
-    args = ap.parse_args()
+    args = parse_options(
+        Options, None, __doc__, repeated=("preset",), required=("name", "preset")
+    ).options
     results = []
     for spec in args.preset:
         label, _, rest = spec.partition(":")

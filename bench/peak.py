@@ -8,13 +8,17 @@ small agent produces) and reports GFLOP/s; writes bench/results/peak-<platform>-
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import os
+import sys
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# `python bench/<script>.py`: the repository first (bench/envs.py is not envs).
+sys.path.insert(0, ROOT)
 
-from bench.common import write_result  # noqa: E402
+from bench.common import parse_options, write_result  # noqa: E402
+from mjx_dreamer.config.options import opt  # noqa: E402
 
 
 def _gflops(fn, args, flops: float, repeats: int = 5) -> float:
@@ -29,13 +33,16 @@ def _gflops(fn, args, flops: float, repeats: int = 5) -> float:
     return flops / best / 1e9
 
 
+@dataclasses.dataclass(frozen=True)
+class Options:
+    sizes: str = opt("64,256,1024,2048", "n of the n x n matmuls, comma-separated")
+    batch: int = opt(10, "independent 64-wide matmuls, vmapped")
+    rows: int = opt(4096, "rows of the 64-wide case")
+    out: str = opt(os.path.join(ROOT, "bench", "results"), "folder of the JSON")
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--sizes", default="64,256,1024,2048")
-    ap.add_argument("--batch", type=int, default=10)
-    ap.add_argument("--rows", type=int, default=4096, help="rows of the 64-wide case")
-    ap.add_argument("--out", default=os.path.join(ROOT, "bench", "results"))
-    args = ap.parse_args()
+    args = parse_options(Options, None, __doc__).options
     import jax
     import jax.numpy as jnp
 

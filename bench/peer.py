@@ -26,7 +26,7 @@ commit) instead of this checkout's.
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -38,11 +38,27 @@ import tempfile
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-# A worker may time another checkout of the package (e.g. the code before a change).
-sys.path.insert(0, os.environ.get("MJX_DREAMER_ROOT", ROOT))
+# This checkout's option framework reads the command line, also in a worker that times
+# another checkout (use_package_root).
+sys.path.insert(0, ROOT)
+from bench.common import parse_options  # noqa: E402
+from mjx_dreamer.config.options import opt  # noqa: E402
+
 PEER_VENV = os.environ.get(
     "PEER_VENV", os.path.expanduser("~/.cache/mjx_dreamer_peer/venv")
 )
+
+
+def use_package_root() -> None:
+    """A worker may time another checkout of the package (e.g. the code before a
+    change): MJX_DREAMER_ROOT=DIR imports mjx_dreamer and envs from DIR from here on
+    (the command line was read with this checkout's option framework)."""
+    other = os.environ.get("MJX_DREAMER_ROOT")
+    if not other:
+        return
+    for name in [m for m in sys.modules if m.split(".")[0] in ("mjx_dreamer", "envs")]:
+        del sys.modules[name]
+    sys.path.insert(0, other)
 
 
 def say(out, obj: dict) -> None:
@@ -57,7 +73,7 @@ def ours_worker(batch: int, length: int, chunk: int, overrides: list[str]) -> No
     as the training program runs them (mjx_dreamer/train_loop.py), timed per update.
     """
     out, sys.stdout = sys.stdout, sys.stderr
-    from mjx_dreamer.run.sharding import use_host_devices
+    from mjx_dreamer.loop.sharding import use_host_devices
 
     use_host_devices()  # as bench/train.py and the CLI
     import jax
@@ -68,7 +84,7 @@ def ours_worker(batch: int, length: int, chunk: int, overrides: list[str]) -> No
     from mjx_dreamer import config as C
     from mjx_dreamer.agent.dreamer import make_agent
     from mjx_dreamer.agent.transition import Transition
-    from mjx_dreamer.run.sharding import over_agents
+    from mjx_dreamer.loop.sharding import over_agents
 
     t0 = time.time()
     cfg = C.parse(
@@ -231,48 +247,53 @@ def machine() -> dict:
     }
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
-    ap.add_argument(
-        "--settle",
-        type=float,
-        default=0.0,
-        help="seconds of idle machine before each worker's timed updates",
+@dataclasses.dataclass(frozen=True)
+class Options:
+    worker: bool = opt(
+        False,
+        "run as one of our timed workers (this script starts them; stdin: "
+        "steps N / profile DIR / quit)",
     )
-    ap.add_argument("--pairs", type=int, default=5)
-    ap.add_argument("--steps", type=int, default=3, help="warm updates per timing")
-    ap.add_argument("--batch", type=int, default=16)
-    ap.add_argument("--length", type=int, default=64)
-    ap.add_argument("--variant", action="append", default=[])
-    ap.add_argument(
-        "--chunk",
-        type=int,
-        default=0,
-        help="our workers run K updates per XLA call (a jitted scan, as the training "
+    settle: float = opt(
+        0.0, "seconds of idle machine before each worker's timed updates"
+    )
+    pairs: int = opt(5, "timed pairs (the order alternates)")
+    steps: int = opt(3, "warm updates per timing")
+    batch: int = opt(16, "windows per update")
+    length: int = opt(64, "steps per window")
+    variant: tuple[str, ...] = opt(
+        (),
+        "NAME[:xla=FLAGS][:env=K=V,K=V][:chunk=K][:OVERRIDE ...]: another of our "
+        "workers; repeat for more",
+    )
+    chunk: int = opt(
+        0,
+        "our workers run K updates per XLA call (a jitted scan, as the training "
         "program does) and report the time per update; a variant's chunk=K overrides",
     )
-    ap.add_argument(
-        "--peer-malloc",
-        action="store_true",
-        help="also time the peer with the allocator our workers get "
+    peer_malloc: bool = opt(
+        False,
+        "also time the peer with the allocator our workers get "
         "(mjx_dreamer/hostmem.py: mimalloc, else glibc's huge-page tunable)",
     )
-    ap.add_argument("--profile", default="", help="folder for jax.profiler traces")
-    ap.add_argument("--out", default=os.path.join(ROOT, "bench", "results"))
-    ap.add_argument("--suffix", default="")
-    ap.add_argument(
-        "--logs",
-        default=os.path.join(tempfile.gettempdir(), "mjx_dreamer_peer_logs"),
-        help="the workers' stderr",
+    profile: str = opt("", "folder for jax.profiler traces")
+    out: str = opt(os.path.join(ROOT, "bench", "results"), "folder of the JSON")
+    suffix: str = opt("", "appended to the JSON file name")
+    logs: str = opt(
+        os.path.join(tempfile.gettempdir(), "mjx_dreamer_peer_logs"),
+        "the workers' stderr",
     )
-    ap.add_argument("overrides", nargs="*")
-    args = ap.parse_args()
+
+
+def main() -> None:
+    got = parse_options(Options, None, __doc__, rest=True, repeated=("variant",))
+    args, base_overrides = got.options, got.rest
+    use_package_root()
     if args.worker:
         from mjx_dreamer.run.hostmem import use_fast_malloc
 
         use_fast_malloc()  # as the CLI (MJX_DREAMER_MALLOC=glibc / system: without)
-        return ours_worker(args.batch, args.length, args.chunk, args.overrides)
+        return ours_worker(args.batch, args.length, args.chunk, base_overrides)
     peer_py = os.path.join(PEER_VENV, "bin", "python")
     if not os.path.exists(peer_py):
         print(
@@ -283,12 +304,12 @@ def main() -> None:
     from mjx_dreamer import config as C
 
     try:
-        C.parse(["env=walker", "model=small", *args.overrides])
-        variants = [("ours", "", {}, args.overrides, args.chunk)] + [
+        C.parse(["env=walker", "model=small", *base_overrides])
+        variants = [("ours", "", {}, base_overrides, args.chunk)] + [
             parse_variant(v, args.chunk) for v in args.variant
         ]
         for v in variants[1:]:
-            C.parse(["env=walker", "model=small", *args.overrides, *v[3]])
+            C.parse(["env=walker", "model=small", *base_overrides, *v[3]])
     except Exception as e:  # a bad override: one line, before any compile
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
@@ -319,7 +340,7 @@ def main() -> None:
         e = {**base_env, **env}
         if xla:
             e["XLA_FLAGS"] = xla
-        specs.append((name, cmd + args.overrides + overrides, e))
+        specs.append((name, cmd + base_overrides + overrides, e))
     # Started and compiled one at a time, so each compile has the machine to itself.
     workers, ready = [], {}
     for name, argv, env in specs:

@@ -10,27 +10,32 @@ table and writes bench/results/profile-<platform>-<date>.json.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
+import sys
 import time
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
-from mjx_dreamer.run.sharding import use_host_devices
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# `python bench/<script>.py`: the repository first (bench/envs.py is not envs).
+sys.path.insert(0, ROOT)
+
+from mjx_dreamer.loop.sharding import use_host_devices  # noqa: E402
 
 use_host_devices()
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 import envs  # noqa: E402
-from bench.common import write_result  # noqa: E402
+from bench.common import parse_options, refusing_bad_input, write_result  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
 from mjx_dreamer.agent import dists  # noqa: E402
+from mjx_dreamer.config.options import opt  # noqa: E402
 from mjx_dreamer.loop import replay as rb  # noqa: E402
+from mjx_dreamer.loop.sharding import over_agents  # noqa: E402
 from mjx_dreamer.loop.train_loop import make_program  # noqa: E402
-from mjx_dreamer.run.rundir import training_pools  # noqa: E402
-from mjx_dreamer.run.sharding import over_agents  # noqa: E402
+from mjx_dreamer.run.agents import training_pools  # noqa: E402
 
 
 def timeit(fn, *args, repeats: int) -> float:
@@ -132,15 +137,19 @@ def profile(base: C.Config, agents: int, repeats: int) -> dict:
     return row
 
 
+@dataclasses.dataclass(frozen=True)
+class Options:
+    agents: str = opt("1,10", "agent counts G to time, comma-separated")
+    repeats: int = opt(10, "timed calls of each part")
+    out: str = opt(os.path.join(os.path.dirname(__file__), "results"), "JSON folder")
+    suffix: str = opt("", "appended to the JSON file name")
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--agents", default="1,10")
-    ap.add_argument("--repeats", type=int, default=10)
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
-    ap.add_argument("--suffix", default="")
-    ap.add_argument("overrides", nargs="*")
-    args = ap.parse_args()
-    base = C.parse(args.overrides)
+    got = parse_options(Options, None, __doc__, rest=True)
+    args = got.options
+    with refusing_bad_input():
+        base = C.parse(got.rest)
     rows = [profile(base, int(g), args.repeats) for g in args.agents.split(",")]
     cols = [k for k in rows[0] if k.endswith("_ms")]
     print("agents " + " ".join(f"{c[:-3]:>16}" for c in cols) + "   (ms per call)")

@@ -11,20 +11,26 @@ bench/results/solver-<platform>-<date>.json.
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import os
 import statistics
+import sys
 import time
 
-import jax
-import jax.numpy as jnp
-import mujoco
-import numpy as np
-from mujoco import mjx
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# `python bench/<script>.py`: the repository first (bench/envs.py is not envs).
+sys.path.insert(0, ROOT)
 
-from bench.common import write_result
-from envs import walker
-from envs.episode import make_env
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from mujoco import mjx  # noqa: E402
+
+from bench.common import parse_options, write_result  # noqa: E402
+from envs import walker  # noqa: E402
+from envs.episode import make_env  # noqa: E402
+from mjx_dreamer.config.options import opt  # noqa: E402
 
 
 def reference_states(steps: int, seed: int = 0):
@@ -86,13 +92,16 @@ def steps_per_s(solver: str, batch: int, steps: int, repeats: int) -> float:
     return batch * steps / statistics.median(times)
 
 
+@dataclasses.dataclass(frozen=True)
+class Options:
+    batch: int = opt(256, "envs of the timed MJX steps")
+    steps: int = opt(200, "reference / timed steps")
+    repeats: int = opt(3, "timed calls (median)")
+    out: str = opt(os.path.join(os.path.dirname(__file__), "results"), "JSON folder")
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--batch", type=int, default=256)
-    ap.add_argument("--steps", type=int, default=200, help="reference / timed steps")
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
-    args = ap.parse_args()
+    args = parse_options(Options, None, __doc__).options
     ref = reference_states(args.steps)
     rows = []
     for solver in walker.SOLVERS:
@@ -120,7 +129,7 @@ def main() -> None:
             f"{r['cost_vs_fast']:>6.2f}"
         )
     path = write_result(
-        args.out, "solver", jax.devices()[0], {"rows": rows, **vars(args)}
+        args.out, "solver", jax.devices()[0], {"rows": rows, **dataclasses.asdict(args)}
     )
     print("wrote", path)
 

@@ -10,23 +10,29 @@ big to keep and stays in --trace-dir).
 
 from __future__ import annotations
 
-import argparse
 import collections
+import dataclasses
 import glob
 import gzip
 import json
 import os
+import sys
 import time
 
-from mjx_dreamer.run.sharding import use_host_devices
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# `python bench/<script>.py`: the repository first (bench/envs.py is not envs).
+sys.path.insert(0, ROOT)
+
+from mjx_dreamer.loop.sharding import use_host_devices  # noqa: E402
 
 use_host_devices()
 import jax  # noqa: E402
 
-from bench.common import write_result  # noqa: E402
+from bench.common import parse_options, refusing_bad_input, write_result  # noqa: E402
 from bench.profile_update import prefilled  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
-from mjx_dreamer.run.sharding import over_agents  # noqa: E402
+from mjx_dreamer.config.options import opt  # noqa: E402
+from mjx_dreamer.loop.sharding import over_agents  # noqa: E402
 
 CLASSES = (  # first match wins; names as XLA / cuBLAS / cuDNN print them
     ("matmul", ("gemm", "cublas", "cutlass", "sm90_xmma", "dot", "matmul", "wgmma")),
@@ -100,17 +106,22 @@ def summarize(trace: dict, updates: int, top: int) -> dict:
     }
 
 
+@dataclasses.dataclass(frozen=True)
+class Options:
+    agents: int = opt(40, "vmapped agents G")
+    updates: int = opt(3, "updates traced")
+    top: int = opt(40, "kernels listed")
+    trace_dir: str = opt("/tmp/mjx-trace", "folder of the raw trace")
+    out: str = opt(os.path.join(os.path.dirname(__file__), "results"), "JSON folder")
+    suffix: str = opt("", "appended to the JSON file name")
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--agents", type=int, default=40)
-    ap.add_argument("--updates", type=int, default=3)
-    ap.add_argument("--top", type=int, default=40)
-    ap.add_argument("--trace-dir", default="/tmp/mjx-trace")
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
-    ap.add_argument("--suffix", default="")
-    ap.add_argument("overrides", nargs="*")
-    args = ap.parse_args()
-    cfg, program, runner, _, batch, ks = prefilled(C.parse(args.overrides), args.agents)
+    got = parse_options(Options, None, __doc__, rest=True)
+    args = got.options
+    with refusing_bad_input():
+        base = C.parse(got.rest)
+    cfg, program, runner, _, batch, ks = prefilled(base, args.agents)
     agent = program.agent
     update = jax.jit(
         over_agents(lambda s, b, k: agent.update(s, b, k)[0], program.mesh)

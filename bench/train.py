@@ -7,13 +7,17 @@ Prints a table and writes bench/results/train-<platform>-<date>.json.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
+import sys
 import time
 
-from mjx_dreamer.run.hostmem import use_fast_malloc
-from mjx_dreamer.run.sharding import use_host_devices
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# `python bench/<script>.py`: the repository first (bench/envs.py is not envs).
+sys.path.insert(0, ROOT)
+
+from mjx_dreamer.loop.sharding import use_host_devices  # noqa: E402
+from mjx_dreamer.run.hostmem import use_fast_malloc  # noqa: E402
 
 use_fast_malloc()  # as the CLI: a caching malloc for XLA's CPU buffers
 use_host_devices()  # before jax: on a CPU, one XLA device per core
@@ -21,12 +25,13 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
-from bench.common import write_result  # noqa: E402
+from bench.common import parse_options, refusing_bad_input, write_result  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
 from mjx_dreamer.config import iters_per_chunk  # noqa: E402
+from mjx_dreamer.config.options import opt  # noqa: E402
 from mjx_dreamer.loop import replay as rb  # noqa: E402
 from mjx_dreamer.loop.train_loop import make_program  # noqa: E402
-from mjx_dreamer.run.rundir import training_pools  # noqa: E402
+from mjx_dreamer.run.agents import training_pools  # noqa: E402
 
 # Dense bf16 / tf32 / fp32 peaks of the cards we may get (fraction-of-peak columns).
 # JAX's default matmul precision runs fp32 matmuls on the TF32 tensor cores there.
@@ -97,24 +102,23 @@ def measure(
     }
 
 
+@dataclasses.dataclass(frozen=True)
+class Options:
+    agents: str = opt("1,10,40", "agent counts G to time, comma-separated")
+    chunks: int = opt(2, "timed train chunks (after one compiling chunk)")
+    devices: str = opt("0", "device counts to compare, e.g. 1,2 (0 = all)")
+    out: str = opt(os.path.join(os.path.dirname(__file__), "results"), "JSON folder")
+    suffix: str = opt("", "appended to the JSON file name")
+    flops: bool = opt(
+        True, "count one update's FLOPs (a CPU compile of it; --no-flops skips)"
+    )
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--agents", default="1,10,40")
-    ap.add_argument("--chunks", type=int, default=2)
-    ap.add_argument(
-        "--devices", default="0", help="device counts to compare, e.g. 1,2 (0 = all)"
-    )
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
-    ap.add_argument("--suffix", default="", help="appended to the JSON file name")
-    ap.add_argument(
-        "--flops",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="count one update's FLOPs (a CPU compile of it; --no-flops skips)",
-    )
-    ap.add_argument("overrides", nargs="*")
-    args = ap.parse_args()
-    base = C.parse(["train.chunk_iters=8", *args.overrides])
+    got = parse_options(Options, None, __doc__, rest=True)
+    args, overrides = got.options, got.rest
+    with refusing_bad_input():
+        base = C.parse(["train.chunk_iters=8", *overrides])
     dev = jax.devices()[0]
     rows = [
         measure(base, int(g), args.chunks, int(d), args.flops)
@@ -124,7 +128,7 @@ def main() -> None:
     one = rows[0]
     kind = dev.device_kind
     peak = next((v for k, v in PEAK_TFLOPS.items() if k in kind), None)
-    print(f"device: {kind}  config: {' '.join(args.overrides) or 'paper'}")
+    print(f"device: {kind}  config: {' '.join(overrides) or 'paper'}")
     print(
         f"{'agents':>6} {'dev':>4} {'upd/s/agent':>12} {'upd/s total':>12} {'env st/s':>10} "
         f"{'chunk s':>8} {'wall x vs 1':>11}"

@@ -14,12 +14,19 @@ their root instruction.
 
 from __future__ import annotations
 
-import argparse
 import collections
+import dataclasses
 import glob
 import json
 import os
 import re
+import sys
+
+# `python bench/xla_profile.py`: the repository first (bench/envs.py is not envs).
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from bench.common import parse_options, refuse  # noqa: E402
+from mjx_dreamer.config.options import opt  # noqa: E402
 
 SKIP = ("$", "ThunkExecutor", "PjitFunction", "TfrtCpuExecutable", "ThreadpoolListener")
 SKIP += ("CommonPjRt", "end: ", "PjRt", "Execute")
@@ -216,21 +223,26 @@ def kind_of(name: str) -> str:
     return re.sub(r"\.\d+", "", base)
 
 
+@dataclasses.dataclass(frozen=True)
+class Options:
+    flops: str = opt("", "HLO dump: print static dot FLOPs")
+    hlo: str = opt("", "an --xla_dump_to folder: ops by source line, fusions by root")
+    top: int = opt(25, "rows of each table")
+    json: str = opt("", "also write the tables to this JSON file")
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("trace", nargs="?", default="")
-    ap.add_argument("--flops", default="", help="HLO dump: print static dot FLOPs")
-    ap.add_argument("--hlo", default="")
-    ap.add_argument("--top", type=int, default=25)
-    ap.add_argument("--json", default="")
-    args = ap.parse_args()
+    got = parse_options(Options, None, __doc__, positional=True, words="[TRACE_DIR]")
+    if len(got.words) > 1:
+        refuse(f"one trace folder, not {len(got.words)} (see --help)")
+    args = got.options
+    trace = got.words[0] if got.words else ""
     if args.flops:
         print(f"{static_flops(args.flops) / 1e9:.1f} GFLOP in dots per execution")
-        if not args.trace:
+        if not trace:
             return
-    path = sorted(
-        glob.glob(os.path.join(args.trace, "**", "*.xplane.pb"), recursive=True)
-    )[-1]
+    found = glob.glob(os.path.join(trace, "**", "*.xplane.pb"), recursive=True)
+    path = sorted(found)[-1]
     times = exclusive(path)
     times = collections.Counter(
         {k: v for k, v in times.items() if not k.startswith(SKIP) and v > 0}
