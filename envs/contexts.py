@@ -13,6 +13,9 @@ from typing import Any
 
 import numpy as np
 
+# The context dims each training setting samples (default and specific: none).
+VARIED = {"single_0": (0,), "single_1": (1,), "dual": (0, 1)}
+
 
 @dataclasses.dataclass(frozen=True)
 class ContextSpace:
@@ -88,7 +91,7 @@ class ContextSpace:
         c = np.asarray(contexts, np.float64)
         lo = np.array(self.defaults, np.float64) - 1e-6
         hi = np.array(self.defaults, np.float64) + 1e-6
-        dims = {"single_0": (0,), "single_1": (1,), "dual": (0, 1)}.get(setting, ())
+        dims = VARIED.get(setting, ())
         for d in dims:
             lo[d], hi[d] = self.train_lo[d] - 1e-9, self.train_hi[d] + 1e-9
         return (c >= lo) & (c <= hi)

@@ -51,11 +51,8 @@ LEG_JOINTS = (
     "left_ankle",
 )
 DEFAULT_GEAR = (100.0, 50.0, 20.0, 100.0, 50.0, 20.0)
-# dm_control: 100 / 50 (tol 1e-8) with eulerdamp on. One-off C MuJoCo check of these
-# speed settings (tuned vs dm_control, mean return +- s.e.): at (9.81, 1.0), 50
-# episodes, random policy 31.7+-0.4 vs 31.8+-0.4, a fixed sine policy 60.5+-3.0 vs
-# 53.8+-3.1; random policy over 20 episodes at (2.45, 1.8) 153+-9 vs 147+-13 and at
-# (17.64, 0.3) 26.6+-1.7 vs 26.0+-1.3. No difference beyond noise.
+# dm_control steps with 100 / 50 iterations (tol 1e-8) and eulerdamp on; the returns
+# of the fast settings against dm_control's are in docs/benchmarks.md 1.1.
 # env.solver: (Newton iterations, line-search iterations, eulerdamp). "fast" is MuJoCo
 # Playground's MJX tuning; "dm_control" is the fewest iterations that reproduce
 # dm_control's 100 / 50 stepping to float32 level (eulerdamp on), at a cost per step

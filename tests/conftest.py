@@ -16,7 +16,7 @@ if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
         os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0"
     ).strip()
 # As train.py does on a 2-core machine: 2-agent batches in the tests run sharded.
-from mjx_dreamer.run.sharding import use_host_devices  # noqa: E402
+from mjx_dreamer.loop.sharding import use_host_devices  # noqa: E402
 
 use_host_devices(2)
 
@@ -56,8 +56,8 @@ PREFILL, CHUNK = 124, 40
 @pytest.fixture(scope="session")
 def debug_run(tmp_path_factory):
     """Path of the shared run: DEBUG_RUN, seeds 0 and 42, PREFILL + 3 * CHUNK steps."""
-    from mjx_dreamer.run import trainer
+    from mjx_dreamer.run import rundir, trainer
 
     d = tmp_path_factory.mktemp("debug") / "run"
     args = DEBUG_RUN + [f"steps={PREFILL + 3 * CHUNK}", "seeds=0,42", f"run_dir={d}"]
-    return trainer.train(trainer.resolve(args))
+    return trainer.train(rundir.resolve(args))

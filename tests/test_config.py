@@ -1,5 +1,6 @@
 """Config parsing: presets before leaves, suggestions, coercion, round trip."""
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -9,6 +10,7 @@ from conftest import ROOT
 
 from mjx_dreamer import config as C
 from mjx_dreamer.cli import common
+from mjx_dreamer.cli import train as train_cli
 from mjx_dreamer.config import help as config_help
 
 
@@ -103,7 +105,7 @@ def test_round_trip_and_ratio_blocks():
 
 
 def test_help_lists_every_key_with_units_and_exit_codes():
-    text = common.help_text()
+    text = train_cli.help_text()
     for key in C.all_keys():
         if key not in C.PRESETS:
             assert f"  {key} " in text, key
@@ -156,7 +158,9 @@ def test_zero_steps_is_the_paper_budget_and_ranges_name_real_keys():
         9.8,
         0.5,
     )
-    assert set(C.RANGES) <= set(C.all_keys())
+    # Every range is a field's: a bad value of each ranged key is refused by its name.
+    ranged = {k: f for k, f in C.leaf_fields().items() if f.metadata.get("check")}
+    assert len(ranged) > 40 and set(ranged) <= set(C.all_keys())
 
 
 def _no_jax(script, *args):
@@ -229,7 +233,7 @@ def test_study_preset_keeps_the_algorithm_and_shrinks_sizes():
 
 
 def test_help_lists_every_key():
-    text = C.help_text()
+    text = config_help.help_text()
     for key in ("env.obs", "model.deter", "train.train_ratio", "mode", "seeds"):
         assert key in text
 
@@ -240,7 +244,7 @@ def test_presets_are_overlays_of_the_defaults():
         defaults = type(getattr(C.Config(), group))()
         for name, overlay in presets.items():
             got = getattr(C.parse([f"{group}={name}"]), group)
-            for f in C.dataclasses.fields(defaults):
+            for f in dataclasses.fields(defaults):
                 want = overlay.get(f.name, getattr(defaults, f.name))
                 assert getattr(got, f.name) == want, (group, name, f.name)
     cpu = C.parse(["model=cpu"])
@@ -255,13 +259,16 @@ def test_presets_are_overlays_of_the_defaults():
 
 def test_help_explains_every_key_and_the_choices():
     H = config_help
-    text = C.help_text()
-    # Every key has a meaning (help_text would raise KeyError otherwise) and is listed.
-    assert set(H.KEY_HELP) == {
+    text = H.help_text()
+    # Every key has a meaning in its field's metadata and is listed with it.
+    fields = C.leaf_fields()
+    assert set(fields) == {
         k for k in C.all_keys() if k not in ("env", "model", "train")
     }
-    for key in H.KEY_HELP:
-        assert f"  {key} " in text, key
+    for key, f in fields.items():
+        assert len(f.metadata["help"]) > 5, key
+        line = next(ln for ln in text.splitlines() if ln.startswith(f"  {key} "))
+        assert f.metadata["help"] in line, key
     for choice in (*H.MODES, *C.SETTINGS, *H.ENVS, *H.OBS):
         assert f"  {choice} " in text, choice
     crssm = next(line for line in text.splitlines() if line.startswith("  crssm "))

@@ -22,9 +22,9 @@ from mjx_dreamer import config as C
 from mjx_dreamer.agent.dreamer import counterfactual_contexts, make_agent
 from mjx_dreamer.agent.transition import Transition
 from mjx_dreamer.analysis import dreams
-from mjx_dreamer.loop import dream
-from mjx_dreamer.run import files, trainer
-from mjx_dreamer.run.rundir import AgentSpec
+from mjx_dreamer.loop import dream, dream_plan
+from mjx_dreamer.run import files, rundir, trainer
+from mjx_dreamer.run.agents import AgentSpec
 
 # debug preset: prefill 31 iterations x 4 envs = 124 steps, then one chunk of 2 x 4.
 RUN = [
@@ -41,7 +41,7 @@ RUN = [
 @pytest.fixture(scope="module")
 def pixel_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("dreams") / "run"
-    return trainer.train(trainer.resolve(RUN + [f"run_dir={run_dir}"]))
+    return trainer.train(rundir.resolve(RUN + [f"run_dir={run_dir}"]))
 
 
 def _cli(*args):
@@ -113,15 +113,15 @@ def test_cli_errors_are_one_line(pixel_run, tmp_path):
 
 def test_make_plan_pairs_and_errors():
     space = envs.context_space("cartpole")
-    plan = dream.make_plan(space, "0.1,1.0")
+    plan = dream_plan.make_plan(space, "0.1,1.0")
     np.testing.assert_allclose(plan.factual, [[9.8, 0.1], [9.8, 1.0]], rtol=1e-6)
     assert plan.pairs == ((0, 0), (0, 1), (1, 0), (1, 1))
-    assert dream.make_plan(space, "0.1,1.0", "none").pairs == ((0, 0), (1, 1))
-    plan = dream.make_plan(space, "4.9:0.5", "0.2", dim="length")
+    assert dream_plan.make_plan(space, "0.1,1.0", "none").pairs == ((0, 0), (1, 1))
+    plan = dream_plan.make_plan(space, "4.9:0.5", "0.2", dim="length")
     np.testing.assert_allclose(plan.conds, [[4.9, 0.5], [9.8, 0.2]], rtol=1e-6)
     for bad in ({"contexts": "x"}, {"contexts": "0"}, {"dim": "mass"}, {"steps": 5}):
         with pytest.raises(ValueError):
-            dream.make_plan(space, **bad)
+            dream_plan.make_plan(space, **bad)
 
 
 def test_pole_length_exact_on_rendered_frames():
@@ -136,7 +136,7 @@ def test_pole_length_exact_on_rendered_frames():
 
 def test_summarize_measures_a_perfect_model(tmp_path):
     env = envs.make("cartpole", "pixels")
-    plan = dream.make_plan(
+    plan = dream_plan.make_plan(
         env.contexts, "0.5,1.0", "0.1", episodes=1, post_steps=2, steps=6
     )
     theta = np.linspace(-0.1, 0.1, 6)

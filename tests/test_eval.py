@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import CHUNK, PREFILL, run_cli
 
-from mjx_dreamer.run import checkpoint, evaluation, files, rundir
+from mjx_dreamer.run import agents, checkpoint, evaluation, files
 
 
 @pytest.fixture
@@ -74,14 +74,14 @@ def test_missing_and_corrupt_checkpoints_are_one_line_errors(run_dir, tmp_path):
 
     broken = tmp_path / "broken"
     shutil.copytree(run_dir, broken)
-    for name in (rundir.AGENT_FILE, checkpoint.CHECKPOINT):
+    for name in (agents.AGENT_FILE, checkpoint.CHECKPOINT):
         with open(broken / name, "wb") as f:
             f.write(b"\x00garbage")
     r = _eval_cli(str(broken), "episodes=1")
     assert r.returncode == 2 and "corrupt checkpoint" in r.stderr, r.stderr
-    assert rundir.AGENT_FILE in r.stderr  # a damaged agent file is not skipped over
+    assert agents.AGENT_FILE in r.stderr  # a damaged agent file is not skipped over
     assert len(r.stderr.strip().splitlines()) == 1
-    os.remove(broken / rundir.AGENT_FILE)  # an older run: the checkpoint is read
+    os.remove(broken / agents.AGENT_FILE)  # an older run: the checkpoint is read
     r = _eval_cli(str(broken), "episodes=1")
     assert r.returncode == 2 and "corrupt checkpoint" in r.stderr, r.stderr
     assert checkpoint.CHECKPOINT in r.stderr and len(r.stderr.strip().splitlines()) == 1
@@ -131,7 +131,7 @@ def test_deterministic_policy_option(run_dir):
 def test_expert_set_is_twenty_contexts_per_seed():
     import envs
     from mjx_dreamer import config as C
-    from mjx_dreamer.run.rundir import agent_specs
+    from mjx_dreamer.config.specs import agent_specs
 
     cfg = C.parse(
         ["env=walker", "mode=hidden", "setting=experts", "seeds=0,42,1337,13,71"]
@@ -148,7 +148,7 @@ def test_expert_set_is_twenty_contexts_per_seed():
 def test_sharded_evaluation_equals_one_device(run_dir):
     from mjx_dreamer.loop.evaluate import make_evaluate
 
-    run = rundir.load_run(run_dir)
+    run = agents.load_run(run_dir)
     assert run.mesh is not None and run.mesh.size == 2  # conftest: 2 devices
     grid = np.asarray(run.env.contexts.grid()[0][:6], np.float32)
     contexts = np.broadcast_to(grid, (2, *grid.shape))
@@ -172,7 +172,7 @@ def test_evaluation_reads_only_the_agent_file(run_dir, tmp_path, monkeypatch):
     from mjx_dreamer.loop import train_loop
 
     ckpt = os.path.getsize(os.path.join(run_dir, checkpoint.CHECKPOINT))
-    agent = os.path.getsize(os.path.join(run_dir, rundir.AGENT_FILE))
+    agent = os.path.getsize(os.path.join(run_dir, agents.AGENT_FILE))
     # No optimiser moments, slow critic, replay or env states: a third or less.
     assert agent < ckpt / 3, (agent, ckpt)
     evaluation.evaluate_run(run_dir, episodes=2, seed=5)
@@ -194,8 +194,8 @@ def test_run_without_an_agent_file_loads_from_its_checkpoint(run_dir, tmp_path):
 
     old = tmp_path / "old"
     shutil.copytree(run_dir, old)
-    os.remove(old / rundir.AGENT_FILE)  # as written before the agent file existed
-    a, b = rundir.load_run(run_dir), rundir.load_run(str(old))
+    os.remove(old / agents.AGENT_FILE)  # as written before the agent file existed
+    a, b = agents.load_run(run_dir), agents.load_run(str(old))
     assert a.meta["env_steps"] == b.meta["env_steps"] == PREFILL + 3 * CHUNK
     # The checkpoint's agent is the one the agent file holds (written at one save).
     for x, y in zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params), strict=True):

@@ -14,7 +14,7 @@ from conftest import run_cli
 import envs
 from mjx_dreamer.loop import infer
 from mjx_dreamer.loop.evaluate import make_evaluate
-from mjx_dreamer.run import evaluation, files, inference, rundir, trainer
+from mjx_dreamer.run import agents, evaluation, files, inference, rundir, trainer
 
 SPACE = envs.context_space("cartpole")
 
@@ -23,7 +23,7 @@ SPACE = envs.context_space("cartpole")
 def trained_dir(tmp_path_factory):
     """A debug-size cRSSM trained on sampled pole lengths (single_1), 1000 steps."""
     d = tmp_path_factory.mktemp("infer") / "run"
-    cfg = trainer.resolve(
+    cfg = rundir.resolve(
         [
             "env=cartpole",
             "model=debug",
@@ -41,7 +41,7 @@ def trained_dir(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def trained(trained_dir):
-    return rundir.load_run(trained_dir)
+    return agents.load_run(trained_dir)
 
 
 @pytest.fixture
@@ -52,7 +52,7 @@ def run_dir(debug_run):
 @pytest.fixture(scope="module")
 def loaded(debug_run):
     """The shared run's first agent (parameters with a leading agent axis of 1)."""
-    run = rundir.load_run(debug_run)
+    run = agents.load_run(debug_run)
     return run._replace(params=jax.tree.map(lambda x: x[:1], run.params))
 
 
@@ -181,10 +181,10 @@ def test_cli_bad_options_and_context_free_agents(run_dir, tmp_path):
     for args, msg in [
         ((hidden, "context=inferred"), "read no context"),
         ((one, "context=inferred"), "trained on one context"),
-        ((run_dir, "context=guess"), "choose given or inferred"),
+        ((run_dir, "context=guess"), "is not one of ['given', 'inferred']"),
         ((run_dir, "context=inferred", "infer_points=1"), "infer_points must be >= 2"),
-        ((run_dir, "context=inferred", "infer_estimate=median"), "mean|argmax"),
-        ((run_dir, "infer_forget=0.9"), "need context=inferred"),
+        ((run_dir, "context=inferred", "infer_estimate=median"), "['mean', 'argmax']"),
+        ((run_dir, "infer_forget=0.9"), "infer_forget needs context=inferred"),
     ]:
         r = run_cli("eval.py", *args)
         assert r.returncode == 2 and msg in r.stderr, (args, r.stderr)
@@ -237,7 +237,7 @@ def test_every_candidate_is_filtered_and_scored_under_its_own_context(mode):
 def test_sharded_inferred_evaluation_equals_one_device():
     from mjx_dreamer import config as C
     from mjx_dreamer.agent.dreamer import make_agent
-    from mjx_dreamer.run.sharding import agent_mesh
+    from mjx_dreamer.loop.sharding import agent_mesh
 
     cfg = C.parse(["env=cartpole", "model=debug", "mode=crssm"])
     env = envs.make("cartpole")

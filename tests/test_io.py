@@ -1,11 +1,15 @@
 """Run-directory files: atomic writes keep the umask's mode, clean stale temporaries,
-and checksummed files refuse damaged bytes."""
+checksummed files refuse damaged bytes, checkpoints load by tree path."""
 
+import json
 import os
 import stat
+from typing import NamedTuple
 
+import jax
 import numpy as np
 import pytest
+from flax import serialization
 
 from mjx_dreamer.run import checkpoint, files
 
@@ -90,4 +94,57 @@ def test_checkpoint_with_flipped_bytes_is_refused(tmp_path):
     raw[-100] ^= 0x01  # one bit of the weights
     path.write_bytes(bytes(raw))
     with pytest.raises(files.CheckpointError, match="corrupt checkpoint"):
+        checkpoint.read_checkpoint(str(tmp_path))
+
+
+class _AB(NamedTuple):
+    a: np.ndarray
+    b: np.ndarray
+
+
+class _BA(NamedTuple):  # the same leaves in the other order
+    b: np.ndarray
+    a: np.ndarray
+
+
+def _spec(x):
+    return jax.ShapeDtypeStruct(x.shape, x.dtype)
+
+
+def test_checkpoint_arrays_load_by_path_not_by_position(tmp_path):
+    a, b = np.zeros((2, 3), np.float32), np.ones((2, 3), np.float32)
+    checkpoint.save_checkpoint(str(tmp_path), _AB(a, b), {"chunk": 1})
+    stored = checkpoint.read_checkpoint(str(tmp_path))
+    assert stored.format == checkpoint.FORMAT == 2 and set(stored.leaves) == {
+        ".a",
+        ".b",
+    }
+    # A tree whose order changed but whose shapes match: each array lands by name.
+    got, meta = checkpoint.load_checkpoint(str(tmp_path), _BA(_spec(b), _spec(a)))
+    np.testing.assert_array_equal(got.a, a)
+    np.testing.assert_array_equal(got.b, b)
+    assert meta == {"chunk": 1}
+    # A leaf the file lacks is refused by its path.
+    with pytest.raises(files.CheckpointError, match=r"it lacks \['c'\]"):
+        checkpoint.load_checkpoint(str(tmp_path), {"c": _spec(a)})
+
+
+def _write_payload(path, payload):
+    files.write_checked(str(path), serialization.msgpack_serialize(payload))
+
+
+def test_format_1_files_convert_and_newer_formats_are_refused(tmp_path):
+    a, b = np.zeros((2,), np.float32), np.arange(3, dtype=np.int32)
+    v1 = {"meta": json.dumps({"chunk": 3}), "leaves": {"0": a, "1": b}}
+    _write_payload(tmp_path / checkpoint.CHECKPOINT, v1)
+    got, meta = checkpoint.load_checkpoint(str(tmp_path), _AB(_spec(a), _spec(b)))
+    np.testing.assert_array_equal(got.b, b)
+    assert meta["chunk"] == 3
+    with pytest.raises(
+        files.CheckpointError, match="has 2 arrays, the config expects 1"
+    ):
+        checkpoint.load_checkpoint(str(tmp_path), {"a": _spec(a)})
+    v3 = {"format": 3, "meta": "{}", "order": [], "leaves": {}}
+    _write_payload(tmp_path / checkpoint.CHECKPOINT, v3)
+    with pytest.raises(files.CheckpointError, match="has format 3; this version reads"):
         checkpoint.read_checkpoint(str(tmp_path))

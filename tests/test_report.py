@@ -12,6 +12,7 @@ import pytest
 from test_scoring import SPACES
 
 from mjx_dreamer.analysis import report, scoring
+from mjx_dreamer.cli import report as report_cli
 
 QUALITY = {"default": 0.6, "hidden": 0.8, "concat": 0.85, "crssm": 0.95}
 TOP = {"cartpole": 500.0, "walker": 1000.0}
@@ -231,7 +232,7 @@ def test_report_raw_single_seed_missing_methods(tmp_path):
         methods=("default", "hidden"),
         experts=False,
     )
-    assert report.main([str(runs), f"out={out}", "reps=20", "drop_seed=8"]) == 0
+    assert report_cli.main([str(runs), f"out={out}", "reps=20", "drop_seed=8"]) == 0
     res = json.loads((out / "scores.json").read_text())
     md = (out / "table.md").read_text()
     assert "RAW" in md
@@ -260,7 +261,7 @@ def test_aggregate_uses_the_same_settings_for_every_method(tmp_path):
         methods=("default", "crssm"),
         settings=("single_0", "single_1"),
     )
-    assert report.main([str(runs), f"out={out}", "reps=20"]) == 0
+    assert report_cli.main([str(runs), f"out={out}", "reps=20"]) == 0
     res = json.loads((out / "scores.json").read_text())
     both = 0
     for region in scoring.REGIONS:  # I+E exists only in dual, where crssm has no runs
@@ -287,7 +288,7 @@ def test_expert_max_normalises_by_the_maximum_return(tmp_path):
     # random baseline measured at the nearest expert context (20 for expert seeds).
     runs, out = tmp_path / "runs", tmp_path / "out"
     write_runs(str(runs), obs=("features",), seeds=(0, 42), experts=False)
-    assert report.main([str(runs), f"out={out}", "reps=20", "expert=max"]) == 0
+    assert report_cli.main([str(runs), f"out={out}", "reps=20", "expert=max"]) == 0
     res = json.loads((out / "scores.json").read_text())
     assert res["meta"]["expert"] == "max" and not any(res["meta"]["raw"].values())
     assert res["experts"]["cartpole"]["expert"] == [500.0] * len(
@@ -308,10 +309,10 @@ def test_report_refuses_what_it_cannot_score(tmp_path, capsys):
     cases = [
         ([str(tmp_path / "missing.jsonl")], "no such file or directory"),
         ([str(runs), "reps=abc"], "reps='abc' is not a valid int"),
-        ([str(runs), "reps=0"], "reps must be >= 1"),
+        ([str(runs), "reps=0"], "reps must be > 0"),
         ([str(runs), "drop_seed=x"], "drop_seed='x'"),
         ([str(runs), "tie=middle"], "tie='middle'"),
-        ([str(runs), "expert=best"], "measured or max"),
+        ([str(runs), "expert=best"], "is not one of ['measured', 'max']"),
         ([str(runs), "rep=5"], "did you mean 'reps'"),
         ([str(bare)], f"no eval.jsonl in {bare}"),
         ([str(runs), str(bare)], f"no eval.jsonl in {bare}"),
@@ -320,13 +321,13 @@ def test_report_refuses_what_it_cannot_score(tmp_path, capsys):
     ]
     (tmp_path / "empty").mkdir()
     for args, msg in cases:
-        assert report.main([*args, f"out={out}"]) == 2, args
+        assert report_cli.main([*args, f"out={out}"]) == 2, args
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and msg in err[0], (args, err)
         assert not out.exists()  # nothing written for refused input
     bad = tmp_path / "bad.jsonl"
     bad.write_text('{"seed": 0}\nnot json\n')
-    assert report.main([str(bad), f"out={out}"]) == 2
+    assert report_cli.main([str(bad), f"out={out}"]) == 2
     assert f"{bad}:1 is not an eval row" in capsys.readouterr().err
 
 
@@ -403,7 +404,7 @@ def test_expert_at_or_below_random_is_flagged(tmp_path, capsys):
         if r["setting"] == "specific" and r["context"] == [9.8, 0.1]:
             r["mean"] = 5.0
     ex.write_text("".join(json.dumps(r) + "\n" for r in rows))
-    assert report.main([str(runs), f"out={out}", "reps=20"]) == 0
+    assert report_cli.main([str(runs), f"out={out}", "reps=20"]) == 0
     err = capsys.readouterr().err
     assert "warning: expert (9.8, 0.1) returns 5.0, at or below random" in err
     res = json.loads((out / "scores.json").read_text())

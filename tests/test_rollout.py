@@ -14,7 +14,7 @@ from mjx_dreamer.agent.dreamer import acting_params
 from mjx_dreamer.loop import rollout
 from mjx_dreamer.loop.dream import make_collect
 from mjx_dreamer.loop.evaluate import make_evaluate
-from mjx_dreamer.run.rundir import build_agent
+from mjx_dreamer.run.agents import build_agent
 
 STEPS, EPISODES = 40, 2
 

@@ -4,7 +4,7 @@ import os
 
 import jax
 
-from mjx_dreamer.run import sharding
+from mjx_dreamer.loop import sharding
 
 
 def test_agent_mesh_uses_devices_that_divide_the_agents():

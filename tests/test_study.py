@@ -3,7 +3,6 @@ plus one whole debug-sized block under -m slow."""
 
 import json
 import os
-import sys
 
 import pytest
 from conftest import run_cli
@@ -11,8 +10,9 @@ from conftest import run_cli
 import envs
 from mjx_dreamer import config as C
 from mjx_dreamer.agent.context import method
+from mjx_dreamer.cli import dream as dream_cli
 from mjx_dreamer.cli import study
-from mjx_dreamer.run import specs
+from mjx_dreamer.config import specs
 
 
 def test_blocks_cover_table_1_and_share_default_with_hidden():
@@ -131,12 +131,9 @@ def test_convergence_of_an_experts_program_follows_the_agent_order(tmp_path):
     assert all(g["setting"] == "specific" and g["reached_at"] is None for g in got)
     # The dream script's agent= range comes from the same order: 40 agents here.
     (tmp_path / "checkpoint.msgpack").write_bytes(b"")
-    sys.path.insert(0, os.path.dirname(os.path.dirname(__file__)))
-    import dream
-
-    assert dream._parse([str(tmp_path), "agent=39"])[1]["agent"] == 39
+    assert dream_cli.parse([str(tmp_path), "agent=39"])[1].agent == 39
     with pytest.raises(ValueError, match="out of range .the run has 40"):
-        dream._parse([str(tmp_path), "agent=40"])
+        dream_cli.parse([str(tmp_path), "agent=40"])
 
 
 def test_a_second_seed_set_uses_labels_no_other_set_uses():

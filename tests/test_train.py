@@ -15,13 +15,13 @@ from conftest import CHUNK, DEBUG_RUN, PREFILL, ROOT, run_cli
 
 from mjx_dreamer import config as C
 from mjx_dreamer.loop.train_loop import TERM_SUM, _episode_stats
-from mjx_dreamer.run import checkpoint, files, rundir, trainer
+from mjx_dreamer.run import agents, checkpoint, files, rundir, trainer
 
 BASE = DEBUG_RUN  # prefill 15 + 64/4 = 31 iterations (124 steps); chunks of 10
 
 
 def _train(tmp_path, name, extra):
-    cfg = trainer.resolve(BASE + [f"run_dir={tmp_path / name}"] + extra)
+    cfg = rundir.resolve(BASE + [f"run_dir={tmp_path / name}"] + extra)
     return trainer.train(cfg)
 
 
@@ -41,7 +41,7 @@ def test_run_dir_contents_and_metrics(full_run):
         "config.json",
         "metrics.jsonl",
         checkpoint.CHECKPOINT,
-        rundir.AGENT_FILE,
+        agents.AGENT_FILE,
     } <= names
     assert "tb" in names
     rows = files.read_jsonl(os.path.join(full_run, "metrics.jsonl"))
@@ -89,7 +89,7 @@ def test_reward_terms_become_per_step_means_of_the_ended_episodes():
 def test_resume_is_bit_exact(full_run, tmp_path):
     part = _train(tmp_path, "part", [f"steps={PREFILL + CHUNK}", "seeds=0,42"])
     assert _leaves(part)[1]["chunk"] == 1
-    cfg = trainer.resolve(
+    cfg = rundir.resolve(
         [f"resume={part}", f"steps={PREFILL + 3 * CHUNK}", "progress=false"]
     )
     trainer.train(cfg)
@@ -244,7 +244,7 @@ def test_damaged_checkpoint_is_refused_before_building_and_keeps_config(
         f.seek(size // 2)
         f.write(bytes(b ^ 0xFF for b in chunk))
     assert path.stat().st_size == size
-    cfg = trainer.resolve([f"resume={broken}", "steps=100000", "progress=false"])
+    cfg = rundir.resolve([f"resume={broken}", "steps=100000", "progress=false"])
 
     def built(*a, **k):
         raise AssertionError("the program was built before the checksum was checked")
@@ -267,7 +267,7 @@ def test_corrupt_checkpoint_is_a_clear_error(full_run, tmp_path):
     shutil.copytree(full_run, broken)
     with open(broken / checkpoint.CHECKPOINT, "r+b") as f:
         f.truncate(1000)
-    cfg = trainer.resolve([f"resume={broken}", "progress=false"])
+    cfg = rundir.resolve([f"resume={broken}", "progress=false"])
     with pytest.raises(files.CheckpointError, match="corrupt checkpoint"):
         trainer.train(cfg)
     os.remove(broken / checkpoint.CHECKPOINT)

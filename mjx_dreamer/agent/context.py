@@ -4,18 +4,19 @@
 a hidden agent trained at the default context only); ``concat`` appends the context to
 the encoder's input and reconstructs it; ``crssm`` feeds it to the GRU input and to
 every head, actor and critic.
+
+jax is imported inside the functions that build arrays, so that the command-line checks
+read the names (MODES, READS_CONTEXT, method) before jax starts.
 """
 
 from __future__ import annotations
 
 import typing
 
-import jax
-import jax.numpy as jnp
-
 from mjx_dreamer.config import Config, ModelConfig
 
-Array = jax.Array
+if typing.TYPE_CHECKING:
+    from jax import Array
 MODES = typing.get_args(typing.get_type_hints(Config)["mode"])  # config's mode= choices
 READS_CONTEXT = ("concat", "crssm")  # the modes whose networks read the context
 
@@ -30,6 +31,8 @@ def encoder_inputs(
     obs: Array, image: Array, context: Array, mode: str, pixels: bool
 ) -> tuple[Array | None, Array | None]:
     """-> (vector input [..., V] or None, image [..., 64, 64, 3] or None) of the encoder."""
+    import jax.numpy as jnp
+
     if pixels:  # concat: CNN(image) || MLP(symlog c)
         return (context if mode == "concat" else None), image
     if mode == "concat":  # one MLP on symlog([obs; c])
@@ -39,6 +42,8 @@ def encoder_inputs(
 
 def dynamics_inputs(stoch: Array, action: Array, context: Array, mode: str) -> Array:
     """GRU input before img_in: [flat z; a] (+ c in crssm) -> [..., S*K + A (+ C)]."""
+    import jax.numpy as jnp
+
     parts = [stoch.reshape(stoch.shape[:-2] + (-1,)), action]
     if mode == "crssm":
         parts.append(context)
@@ -47,6 +52,8 @@ def dynamics_inputs(stoch: Array, action: Array, context: Array, mode: str) -> A
 
 def head_features(deter: Array, stoch: Array, context: Array, mode: str) -> Array:
     """Head/actor/critic input s = [h; flat z] (+ c in crssm) -> [..., feature_dim]."""
+    import jax.numpy as jnp
+
     parts = [deter, stoch.reshape(stoch.shape[:-2] + (-1,))]
     if mode == "crssm":
         parts.append(context)

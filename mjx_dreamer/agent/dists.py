@@ -34,8 +34,8 @@ def onehot_sample(key: Array, logits: Array) -> Array:
     """[..., K] logits -> an exact one-hot sample [..., K] (no gradient).
 
     Inverse CDF with one uniform per distribution, not Gumbel-max's K: the latents are
-    32 x 32 over every imagined step, and K random numbers and two logs per class were
-    4.5x the time of this on a CPU (16k x 32 x 32: 346 vs 77 ms).
+    32 x 32 over every imagined step, and K random numbers and two logs per class cost
+    several times this on a CPU (docs/benchmarks.md 2.4).
     """
     k = logits.shape[-1]
     # The cumulative sum and the count below as products with constant [K, K] / [K]

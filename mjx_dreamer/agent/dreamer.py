@@ -254,3 +254,16 @@ def make_agent(
         return new_state, {**metrics, **ac_metrics, **cf_metrics}
 
     return Agent(init, initial_carry, act, random_action, update, wm, beh)
+
+
+def env_agent(m: ModelConfig, mode: str, env) -> Agent:
+    """make_agent for an env record's (static) sizes (envs.base.Env)."""
+    return make_agent(
+        m,
+        mode,
+        env.obs_size,
+        env.action_size,
+        env.discrete,
+        env.pixels,
+        env.contexts.dim,
+    )

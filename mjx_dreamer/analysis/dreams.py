@@ -14,7 +14,8 @@ import numpy as np
 
 from envs import render
 from mjx_dreamer.agent.context import READS_CONTEXT
-from mjx_dreamer.loop.dream import Plan, dream_batch, make_plan
+from mjx_dreamer.loop.dream import dream_batch
+from mjx_dreamer.loop.dream_plan import Plan, make_plan
 from mjx_dreamer.run import files
 
 Array = jax.Array
@@ -206,7 +207,7 @@ def dream_run(
     ``plan``: make_plan's keys (contexts, counterfactual, dim, episodes, post_steps,
     steps). Writes PNG strips, GIFs (pixels) and dreams.json to ``out``.
     """
-    from mjx_dreamer.run.rundir import load_run
+    from mjx_dreamer.run.agents import load_run
 
     if columns < 1:
         raise ValueError(f"columns must be >= 1, got {columns}")

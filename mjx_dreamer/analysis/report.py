@@ -1,6 +1,6 @@
 """Paper-style report from eval.jsonl files: Table 1, Fig. 2/3 plots, POI (docs/method.md 10).
 
-python eval.py report <eval.jsonl | run dir ...> [key=value ...]  (keys: HELP below)
+python eval.py report <eval.jsonl | run dir ...> [key=value ...]  (mjx_dreamer/cli/report.py)
 
 expert=max scores against the env's maximum return (its episode length: CartPole 500,
 Walker 1000) at every expert context instead of trained experts; the paper's CartPole
@@ -11,32 +11,19 @@ the paper's normalisation without training 21 experts. Random baselines stay mea
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import gzip
 import json
 import os
-import sys
 import warnings
 from collections import defaultdict
 
 import numpy as np
 
-from mjx_dreamer.analysis import claims, infer_report, plots
+from mjx_dreamer.analysis import infer_report, plots
 from mjx_dreamer.analysis import scoring as sc
 
 ENVS, OBS = ("cartpole", "walker"), ("features", "pixels")
-HELP = """report keys (default):
-  out=report           output directory: table.md, table.csv, scores.json, claims.md, *.png
-  reps=2000            bootstrap replicates of each 95% CI
-  seed=0               bootstrap seed (the evaluation seed is eval.py's seed=)
-  tie=first            first | last: the expert a nearest-expert tie goes to
-  drop_seed=none       none | <run index>: drop that run from 10-run aggregate blocks
-  policy=sampled       sampled | deterministic: which evaluation rows are scored
-  expert=measured      measured (trained expert runs) | max (the env's maximum return)
-Inputs: eval.jsonl files, or directories searched for eval*.jsonl[.gz] (a run directory
-without one is refused: evaluate it first). Random baseline at an expert context: the
-uniform random policy's mean return per seed (seeds 0,42,1337,13,71, every distinct
-row's episodes pooled), max over seeds, whichever runs are given."""
+
 # Eval rows as evaluation writes them, or gzipped as results/ keeps them.
 JSONL = (".jsonl", ".jsonl.gz")
 EXPERT_MODES = ("measured", "max")  # trained experts, or the env's maximum return
@@ -498,73 +485,3 @@ def _write_tables(out_dir: str, out: dict, comps: dict) -> None:
     md += ["", "## Notes", ""] + [f"* {n}" for n in out["notes"] or ["none"]]
     with open(os.path.join(out_dir, "table.md"), "w") as f:
         f.write("\n".join(md) + "\n")
-
-
-CHOICES = {"tie": ("first", "last"), "policy": ("sampled", "deterministic")}
-CHOICES["expert"] = EXPERT_MODES
-
-
-def _options(argv: list[str]) -> tuple[list[str], dict]:
-    """argv -> (input paths, build_report keyword arguments); ReportError names the key."""
-    opts = dict(out="report", reps="2000", seed="0", tie="first", drop_seed="none")
-    opts |= dict(policy="sampled", expert="measured")
-    paths = []
-    for a in argv:
-        k, eq, v = a.partition("=")
-        if eq and not os.path.exists(a):
-            if k not in opts:
-                hint = difflib.get_close_matches(k, opts, n=1)
-                extra = f"; did you mean {hint[0]!r}?" if hint else ""
-                raise ReportError(
-                    f"unknown report key {k!r}{extra} (keys: {', '.join(opts)})"
-                )
-            opts[k] = v
-        else:
-            paths.append(a)
-    if not paths:
-        raise ReportError("give eval.jsonl files or run directories (see --help)")
-
-    def integer(key: str, low: int) -> int:
-        try:
-            v = int(opts[key].replace("_", ""))
-        except ValueError:
-            raise ReportError(f"{key}={opts[key]!r} is not a valid int") from None
-        if v < low:
-            raise ReportError(f"{key} must be >= {low}, got {v}")
-        return v
-
-    for key, allowed in CHOICES.items():
-        if opts[key] not in allowed:
-            raise ReportError(f"{key}={opts[key]!r}: choose {' or '.join(allowed)}")
-    drop = (
-        None if opts["drop_seed"].lower() in ("none", "") else integer("drop_seed", 0)
-    )
-    kw = dict(out_dir=opts["out"], reps=integer("reps", 1), seed=integer("seed", 0))
-    kw |= dict(tie=opts["tie"], drop_seed_index=drop, policy=opts["policy"])
-    return paths, kw | dict(expert=opts["expert"])
-
-
-def main(argv: list[str] | None = None) -> int:
-    """CLI (python eval.py report ...): exit status 0 done, 2 refused input (one line)."""
-    argv = sys.argv[1:] if argv is None else argv
-    if any(a in ("-h", "--help", "help") for a in argv):
-        print(HELP)
-        return 0
-    try:
-        paths, kw = _options(argv)
-        out = build_report(paths, **kw)
-    except (ReportError, OSError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    for note in out["notes"]:
-        if "WARNING" in note:
-            print(note.replace("WARNING ", "warning: ", 1), file=sys.stderr)
-    print(f"report: {kw['out_dir']}/table.md ({len(out['cells'])} cells)")
-    with open(os.path.join(kw["out_dir"], "scores.json")) as f:
-        path = claims.write(kw["out_dir"], json.load(f), kw["reps"], kw["seed"])
-    print(f"claims: {path}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

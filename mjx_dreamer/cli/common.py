@@ -1,4 +1,5 @@
-"""What train.py, eval.py and dream.py share: exit codes, --help, argument checks.
+"""What every entry script shares: one main (help, input checks before jax, XLA log,
+devices, compile cache, exit codes) and the malloc re-exec of ``entry``.
 
 Imports no jax: every input is parsed and checked before jax starts (which takes
 seconds), so a typo is reported at once and nothing is written for refused input.
@@ -6,17 +7,17 @@ seconds), so a typo is reported at once and nothing is written for refused input
 
 from __future__ import annotations
 
-import dataclasses
-import difflib
-import json
 import os
 import sys
-import time
+from collections.abc import Callable
+from typing import Any
 
 from mjx_dreamer import config as C
-from mjx_dreamer.run import checkpoint, files
+from mjx_dreamer.config import options
+from mjx_dreamer.run import files
 
 OK, FAILED, BAD_INPUT = 0, 1, 2
+HELP_WORDS = ("-h", "--help", "help")
 EXIT_TEXT = (
     "exit status: 0 done (and for --help); 2 bad input, refused before anything "
     "runs or is written (an unknown key, a value out of range, a missing or damaged "
@@ -29,6 +30,29 @@ LOG_TEXT = (
 )
 
 
+class Refused(ValueError):
+    """Input a run's own checks refuse before anything is written: exit 2."""
+
+
+class Failed(RuntimeError):
+    """A run that started and failed: exit 1."""
+
+
+# What parse functions raise for bad input (one line, exit 2).
+INPUT_ERRORS = (C.ConfigError, files.CheckpointError, Refused, OSError)
+
+
+def error(message) -> None:
+    """One line on stderr."""
+    text = " ".join(str(message).split())
+    print(f"error: {text}", file=sys.stderr)
+
+
+def warn(message) -> None:
+    """One warning line on stderr."""
+    print(f"warning: {' '.join(str(message).split())}", file=sys.stderr)
+
+
 def quiet_xla_log() -> None:
     """Before jax starts: hide XLA's C++ log unless the user set its level.
 
@@ -39,101 +63,65 @@ def quiet_xla_log() -> None:
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
 
-def error(message: str) -> None:
-    """One line on stderr."""
-    print(f"error: {message}", file=sys.stderr)
-
-
-def read_run_config(run_dir: str, need_checkpoint: bool = True) -> C.Config:
-    """The Config of a run directory; CheckpointError if it is not one (or lacks a checkpoint)."""
-    if not os.path.isdir(run_dir):
-        raise files.CheckpointError(f"{run_dir} is not a directory")
-    path = os.path.join(run_dir, "config.json")
-    if not os.path.isfile(path):
-        raise files.CheckpointError(
-            f"{run_dir} is not a run directory (no config.json)"
-        )
+def say(text: str) -> None:
+    """Print to stdout; a closed pipe (``| head``) ends the output quietly."""
     try:
-        with open(path) as f:
-            cfg = C.from_dict(json.load(f))
-    except (json.JSONDecodeError, TypeError, AttributeError) as e:
-        raise files.CheckpointError(f"corrupt config.json in {run_dir}: {e}") from None
-    if need_checkpoint and not os.path.isfile(
-        os.path.join(run_dir, checkpoint.CHECKPOINT)
-    ):
-        raise files.CheckpointError(
-            f"no checkpoint at {os.path.join(run_dir, checkpoint.CHECKPOINT)}"
-        )
-    return cfg
+        print(text, flush=True)
+    except BrokenPipeError:
+        # Nothing more can be written; keep Python from complaining at exit.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
 
 
-def default_run_dir(cfg: C.Config) -> str:
-    """runs/<env>-<obs>-<mode>-<settings>-s<seeds>-<time>."""
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    settings = "+".join(cfg.setting)
-    seeds = "+".join(str(s) for s in cfg.seeds)
-    return os.path.join(
-        "runs", f"{cfg.env.name}-{cfg.env.obs}-{cfg.mode}-{settings}-s{seeds}-{stamp}"
-    )
-
-
-RESUME_KEYS = ("train.steps", "steps", "progress", "train.checkpoint_every", "evaluate")
-
-
-def resolve(argv: list[str]) -> C.Config:
-    """train.py's argv -> Config; resume=<dir> starts from that run's config.json."""
-    resume = next((a.split("=", 1)[1] for a in argv if a.startswith("resume=")), "")
-    if not resume:
-        cfg = C.parse(argv)
-        run_dir = cfg.run_dir or default_run_dir(cfg)
-        if os.path.exists(os.path.join(run_dir, checkpoint.CHECKPOINT)):
-            # A fresh run would append to its metrics and replace its checkpoint.
-            raise C.ConfigError(
-                f"run_dir={run_dir} already holds a run: pass resume={run_dir} to "
-                "continue it, or choose another run_dir"
-            )
-        return dataclasses.replace(cfg, run_dir=run_dir)
+def main(
+    argv: list[str] | None,
+    parse: Callable[[list[str]], Any],
+    run: Callable[[Any], int],
+    help_text: Callable[[], str],
+    jax: bool = True,
+) -> int:
+    """The one entry of every script: --help, parse(argv) before jax (bad input: one
+    line, exit 2), then jax's setup (XLA log, a CPU device per core or the
+    multi-process job, the compile cache) and run(parsed) -> exit code. run raises
+    Refused (exit 2) or Failed (exit 1) with a one-line message; ConfigError and
+    CheckpointError count as refused. jax=False: no jax setup (the report)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if any(a in HELP_WORDS for a in argv):
+        say(help_text())
+        return OK
     try:
-        base = read_run_config(resume)
-    except files.CheckpointError as e:
-        raise C.ConfigError(f"cannot resume: {e}") from None
-    rest = [a for a in argv if not a.startswith("resume=")]
-    for a in rest:
-        if a.split("=", 1)[0] not in RESUME_KEYS:
-            raise C.ConfigError(
-                f"with resume= only {', '.join(RESUME_KEYS)} may change, not {a!r}"
-            )
-    cfg = C.parse(rest, base=base)
-    return dataclasses.replace(cfg, run_dir=resume, resume=resume)
+        parsed = parse(argv)
+    except INPUT_ERRORS as e:
+        error(e)
+        return BAD_INPUT
+    if jax:
+        quiet_xla_log()
+        from mjx_dreamer.loop import sharding
+
+        sharding.setup()  # before jax starts: a CPU device per core; multi-process job
+        files.enable_compile_cache()
+    try:
+        return run(parsed)
+    except (C.ConfigError, files.CheckpointError, Refused) as e:
+        error(e)
+        return BAD_INPUT
+    except Failed as e:
+        error(e)
+        return FAILED
 
 
-def parse_script_args(
-    argv: list[str], keys: dict[str, type], script: str, prefix: str = ""
-) -> tuple[list[str], dict]:
-    """Split `<dir> ... key=value ...` into (dirs, typed options) for eval/dream scripts."""
-    dirs, opts = [], {}
-    for arg in argv:
-        if "=" not in arg:
-            dirs.append(arg)
-            continue
-        key, raw = arg.split("=", 1)
-        key = key.removeprefix(prefix)
-        if key not in keys:
-            hint = difflib.get_close_matches(key, keys, n=1)
-            extra = f"; did you mean {hint[0]!r}?" if hint else ""
-            raise C.ConfigError(
-                f"unknown key {key!r}{extra} (see python {script} --help)"
-            )
-        opts[key] = C.coerce(key, raw, keys[key])
-    if not dirs:
-        raise C.ConfigError(
-            f"give at least one run directory (see python {script} --help)"
-        )
-    return dirs, opts
+def entry(main_fn: Callable[[list[str]], int]) -> None:
+    """``if __name__ == "__main__"`` of a script: re-exec once with the caching malloc
+    (run/hostmem.py), then exit with main_fn(argv)'s status."""
+    from mjx_dreamer.run.hostmem import use_fast_malloc
+
+    use_fast_malloc()
+    sys.exit(main_fn(sys.argv[1:]))
 
 
-def help_text() -> str:
-    """train.py --help: presets, choices, every key's default, meaning and range, exit codes."""
-    from mjx_dreamer.config import help as config_help
-
-    return "\n".join([config_help.help_text(), "", EXIT_TEXT, LOG_TEXT])
+def usage(doc: str, options_cls=None, *more: str) -> str:
+    """A script's --help: its docstring, its options with defaults, then the rest."""
+    parts = [doc.strip()]
+    if options_cls is not None:
+        parts += ["", "keys (default, meaning):", *options.help_lines(options_cls)]
+    return "\n".join([*parts, *more, "", EXIT_TEXT, LOG_TEXT])

@@ -10,6 +10,7 @@ program (a program with a checkpoint resumes training bit-exactly).
 
 from __future__ import annotations
 
+import dataclasses
 import gzip
 import json
 import os
@@ -18,6 +19,9 @@ import time
 from typing import NamedTuple
 
 from mjx_dreamer import config as C
+from mjx_dreamer.cli import common
+from mjx_dreamer.config import options
+from mjx_dreamer.config.options import POS, between, opt
 
 SETTINGS = "single_0,single_1,dual"
 
@@ -69,18 +73,6 @@ OWNED = {
     "run_dir": "each program trains in <out>/<program> (set out=)",
     "resume": "rerunning the same study command resumes the block",
 }
-KEYS = {
-    "block": str,
-    "out": str,
-    "seeds": int,
-    "episodes": int,
-    "keep": str,
-    "settings": str,
-    "programs": str,
-    "infer": bool,
-    "dreams": bool,
-    "seed_set": int,
-}
 
 
 def programs(block: Block, settings: str = "", only: str = "") -> tuple[Program, ...]:
@@ -112,54 +104,56 @@ def programs(block: Block, settings: str = "", only: str = "") -> tuple[Program,
     return tuple(out)
 
 
-def parse(argv: list[str]) -> tuple[dict, list[str]]:
+@dataclasses.dataclass(frozen=True)
+class StudyOptions:
+    """study.py's keys (the rest of the arguments are train.py overrides)."""
+
+    block: str = opt(
+        "cartpole-features", "the Table-1 block: (env, obs)", choices=tuple(BLOCKS)
+    )
+    out: str = opt("", "output folder (default runs/study-<block>)")
+    seeds: int = opt(10, "seeds per cell", between(1, len(C.SEED_LABELS)))
+    episodes: int = opt(50, "evaluation episodes per (agent, context)", POS)
+    keep: str = opt("", "a folder that gets each finished program's small files")
+    settings: str = opt("", "a slice of the block: only these training settings")
+    programs: str = opt(
+        "", "only these of its programs (hidden, crssm, concat, experts)"
+    )
+    infer: bool = opt(False, "then evaluate crssm / concat programs, context inferred")
+    dreams: bool = opt(False, "then the dream panels of crssm / concat pixel programs")
+    seed_set: int = opt(
+        0, "0: the paper's seed labels; k: disjoint ones", between(0, 99)
+    )
+
+
+def parse(argv: list[str]) -> tuple[StudyOptions, list[str]]:
     """Split argv into study options and train.py overrides (validated, no jax)."""
-    opts = {
-        "block": "cartpole-features",
-        "out": "",
-        "seeds": 10,
-        "episodes": 50,
-        "keep": "",  # a folder (e.g. in results/) that gets each finished program's files
-        "settings": "",  # a slice of the block: only these training settings
-        "programs": "",  # only these of its programs (hidden, crssm, concat, experts)
-        "infer": False,  # then evaluate crssm / concat programs with the context inferred
-        "dreams": False,  # then the dream panels of crssm / concat pixel programs
-        "seed_set": 0,  # 0: the paper's seed labels; k >= 1: disjoint labels (config.py)
-    }
-    rest = []
     for arg in argv:
-        key, _, raw = arg.partition("=")
-        if key in KEYS:
-            opts[key] = C.coerce(key, raw, KEYS[key])
-        elif key in OWNED:
+        key = arg.partition("=")[0]
+        if key in OWNED:
             raise C.ConfigError(f"{key}= is the block's to set: {OWNED[key]}")
-        else:
-            rest.append(arg)
-    if opts["block"] not in BLOCKS:
-        raise C.ConfigError(f"block={opts['block']!r} is not one of {list(BLOCKS)}")
-    if not 1 <= opts["seeds"] <= len(C.SEED_LABELS):
-        raise C.ConfigError(f"seeds must be 1..{len(C.SEED_LABELS)}")
-    if not 0 <= opts["seed_set"] <= 99:
-        raise C.ConfigError("seed_set must be 0..99")
-    if opts["episodes"] < 1:
-        raise C.ConfigError("episodes must be >= 1")
-    opts["out"] = opts["out"] or os.path.join("runs", "study-" + opts["block"])
+    got = options.parse(StudyOptions, argv, rest=True)
+    opts = got.options
+    if not opts.out:
+        opts = dataclasses.replace(
+            opts, out=os.path.join("runs", "study-" + opts.block)
+        )
     for p in _selected(opts):  # every program's config parses
-        C.parse(program_args(opts, p, rest))
-    return opts, rest
+        C.parse(program_args(opts, p, got.rest))
+    return opts, got.rest
 
 
-def _selected(opts: dict) -> tuple[Program, ...]:
+def _selected(opts: StudyOptions) -> tuple[Program, ...]:
     """The programs a study command runs; a seed set k >= 1 names them <name>-set<k>."""
-    sel = programs(BLOCKS[opts["block"]], opts["settings"], opts["programs"])
-    k = opts.get("seed_set", 0)
+    sel = programs(BLOCKS[opts.block], opts.settings, opts.programs)
+    k = opts.seed_set
     return tuple(p._replace(name=f"{p.name}-set{k}") for p in sel) if k else sel
 
 
-def program_args(opts: dict, p: Program, overrides: list[str]) -> list[str]:
+def program_args(opts: StudyOptions, p: Program, overrides: list[str]) -> list[str]:
     """train.py arguments of one program of the block."""
-    b = BLOCKS[opts["block"]]
-    seeds = C.seed_labels(opts["seed_set"], p.seeds or opts["seeds"])
+    b = BLOCKS[opts.block]
+    seeds = C.seed_labels(opts.seed_set, p.seeds or opts.seeds)
     # model=study unless the overrides name another preset (the CPU protocol: model=cpu).
     preset = [] if any(a.startswith("model=") for a in overrides) else ["model=study"]
     args = [
@@ -170,7 +164,7 @@ def program_args(opts: dict, p: Program, overrides: list[str]) -> list[str]:
         f"setting={p.setting}",
         "seeds=" + ",".join(map(str, seeds)),
         "progress=false",
-        f"run_dir={os.path.join(opts['out'], p.name)}",
+        f"run_dir={os.path.join(opts.out, p.name)}",
     ]
     if b.steps:
         args.append(f"steps={b.steps}")
@@ -180,7 +174,7 @@ def program_args(opts: dict, p: Program, overrides: list[str]) -> list[str]:
 def convergence(run_dir: str, target: float | None) -> list[dict]:
     """Per agent (specs.agent_specs order): first env step whose chunk return reached
     target (None: no target, e.g. Walker), the last and the best chunk return."""
-    from mjx_dreamer.run.specs import agent_specs
+    from mjx_dreamer.config.specs import agent_specs
 
     rows = [json.loads(x) for x in open(os.path.join(run_dir, "metrics.jsonl"))]
     rows = [r for r in rows if r.get("phase") == "train"]
@@ -204,15 +198,15 @@ def convergence(run_dir: str, target: float | None) -> list[dict]:
     return out
 
 
-def run(opts: dict, overrides: list[str]) -> dict:
+def run(opts: StudyOptions, overrides: list[str]) -> dict:
     """Train, evaluate (writing eval.jsonl per program) and report one block."""
-    from mjx_dreamer.run import checkpoint, evaluation, trainer
+    from mjx_dreamer.run import checkpoint, evaluation, rundir, trainer
 
-    out, b = opts["out"], BLOCKS[opts["block"]]
+    out, b = opts.out, BLOCKS[opts.block]
     os.makedirs(out, exist_ok=True)
     log_path = os.path.join(out, "study.json")
     log = json.load(open(log_path)) if os.path.exists(log_path) else {"programs": {}}
-    log.update(block=opts["block"], seeds=opts["seeds"], overrides=overrides)
+    log.update(block=opts.block, seeds=opts.seeds, overrides=overrides)
     log.setdefault("devices", []).append(_device())
     evaluated = lambda n: os.path.exists(os.path.join(out, n, evaluation.EVAL_FILE))
     # Random baselines once per block: the first program evaluated in it gets them.
@@ -229,10 +223,10 @@ def run(opts: dict, overrides: list[str]) -> dict:
                 f"[study] {p.name}: {'resume' if resume else 'train'} {' '.join(argv)}"
             )
             t0 = time.time()
-            trainer.train(trainer.resolve(argv))
+            trainer.train(rundir.resolve(argv))
             t1 = time.time()
             info = evaluation.evaluate_run(
-                d, opts["episodes"], random_baseline=not have_random
+                d, opts.episodes, random_baseline=not have_random
             )
             have_random = True
             rec.update(
@@ -248,28 +242,29 @@ def run(opts: dict, overrides: list[str]) -> dict:
             )
         if _extras(opts, p, d, rec):
             _write_json(log_path, log)
-        if opts["keep"]:
-            keep(d, os.path.join(opts["keep"], p.name))
-            keep_dreams(d, os.path.join(opts["keep"], p.name))
-            keep(out, opts["keep"], ("study.json",))
+        if opts.keep:
+            keep(d, os.path.join(opts.keep, p.name))
+            keep_dreams(d, os.path.join(opts.keep, p.name))
+            keep(out, opts.keep, ("study.json",))
     # The report covers every evaluated program in out (slices run earlier too).
     dirs = [os.path.join(out, n) for n in sorted(os.listdir(out)) if evaluated(n)]
     rep = os.path.join(out, "report")
     try:  # an offline GPU host may lack the report's libraries (rliable, matplotlib)
-        from mjx_dreamer.analysis import report
+        from mjx_dreamer.analysis import report  # noqa: F401
+        from mjx_dreamer.cli import report as report_cli
     except ImportError as e:
         cmd = f"python eval.py report {' '.join(dirs)} expert={b.expert} out={rep}"
         print(f"[study] no report here ({e}); where it can run: {cmd}")
         return log
-    if report.main([*dirs, f"expert={b.expert}", f"out={rep}"]) != 0:
+    if report_cli.main([*dirs, f"expert={b.expert}", f"out={rep}"]) != 0:
         raise ValueError(f"the report refused the runs in {out} (its error is above)")
-    if opts["keep"]:
-        keep(out, opts["keep"], ("study.json",))
-        shutil.copytree(rep, os.path.join(opts["keep"], "report"), dirs_exist_ok=True)
+    if opts.keep:
+        keep(out, opts.keep, ("study.json",))
+        shutil.copytree(rep, os.path.join(opts.keep, "report"), dirs_exist_ok=True)
     return log
 
 
-def _extras(opts: dict, p: Program, d: str, rec: dict) -> bool:
+def _extras(opts: StudyOptions, p: Program, d: str, rec: dict) -> bool:
     """After evaluation, as asked: the context inferred (infer=true) and the dream panels
     (dreams=true, pixel programs) of a program whose agents read the context; each step
     is skipped when its file exists. True if anything ran."""
@@ -279,15 +274,15 @@ def _extras(opts: dict, p: Program, d: str, rec: dict) -> bool:
     ran = False
     if p.mode not in READS_CONTEXT:
         return ran
-    if opts["infer"] and not os.path.exists(os.path.join(d, inference.INFER_FILE)):
+    if opts.infer and not os.path.exists(os.path.join(d, inference.INFER_FILE)):
         t0 = time.time()
-        info = inference.evaluate_inferred(d, episodes=opts["episodes"])
+        info = inference.evaluate_inferred(d, episodes=opts.episodes)
         rec["infer_seconds"] = time.time() - t0
         print(f"[study] {p.name}: context inferred ({info['candidates']} candidates)")
         ran = True
-    pixels = BLOCKS[opts["block"]].obs == "pixels"
+    pixels = BLOCKS[opts.block].obs == "pixels"
     dreams_json = os.path.join(d, DREAMS, "dreams.json")
-    if opts["dreams"] and pixels and not os.path.exists(dreams_json):
+    if opts.dreams and pixels and not os.path.exists(dreams_json):
         from mjx_dreamer.analysis import dreams
 
         t0 = time.time()
@@ -310,7 +305,7 @@ DREAMS = (
 def dream_agent(cfg: C.Config) -> int:
     """The agent whose dreams a pixel program shows: the first trained with the dreams'
     context dim (the last, CartPole's pole length) varied, else the first."""
-    from mjx_dreamer.run.specs import agent_specs
+    from mjx_dreamer.config.specs import agent_specs
 
     varied = ("single_1", "dual")  # the settings that vary the last of the two dims
     specs = agent_specs(cfg)
@@ -372,3 +367,35 @@ def _write_json(path: str, obj) -> None:
     from mjx_dreamer.run import files
 
     files.atomic_write(path, (json.dumps(obj, indent=1) + "\n").encode())
+
+
+USAGE = """Run one Table-1 block (train, evaluate, report): ``python study.py block=cartpole-features``.
+
+usage: python study.py [key=value ...] [train.py overrides, e.g. model.compute_dtype=bfloat16]
+
+Trains every mode program of the block with the model=study preset (docs/study.md), writes
+each program's eval.jsonl as soon as it finishes (keep= also copies its small files there,
+gzipped), then <out>/report and <out>/report/claims.md over every program evaluated in
+<out>. Rerun the same command to resume a block that was cut short. settings= runs a slice
+of the block (e.g. settings=single_1: programs hidden-single_1, crssm-single_1,
+concat-single_1); slices run one after another into one out= add up to the block;
+programs= keeps only the named programs of the block (or of the slice). infer=true then
+evaluates each crssm / concat program with the context inferred (infer.jsonl, as eval.py
+context=inferred); dreams=true (pixel blocks) then writes the dream panels of each crssm /
+concat program's first agent trained on varied pole lengths (<program>/dreams, as dream.py
+with its defaults: 0.1 m and 1.0 m poles, each conditioned on both). The block owns env=,
+obs=, mode=, setting=, run_dir= and resume= (refused as overrides).
+"""
+
+
+def _run(parsed: tuple[StudyOptions, list[str]]) -> int:
+    try:
+        run(*parsed)
+    except ValueError as e:  # a program's run or the report failed
+        raise common.Failed(e) from None
+    return common.OK
+
+
+def main(argv: list[str] | None = None) -> int:
+    """study.py's exit status."""
+    return common.main(argv, parse, _run, lambda: common.usage(USAGE, StudyOptions))

@@ -1,20 +1,12 @@
-"""train.py --help: the meaning of every config key and of the choices (imports no jax)."""
+"""train.py --help: the presets, the choices, every key's meaning and range (no jax)."""
 
 from __future__ import annotations
 
 import dataclasses
-import typing
-from typing import Literal
 
-from mjx_dreamer.config.schema import (
-    ALIASES,
-    MODEL_TRAIN,
-    PRESETS,
-    RANGES,
-    SETTINGS,
-    Config,
-    _hints,
-)
+from mjx_dreamer.config.options import choices_of
+from mjx_dreamer.config.presets import MODEL_TRAIN, PRESETS
+from mjx_dreamer.config.schema import ALIASES, SETTINGS, Config, _hints
 
 PRESET_HELP = {
     "model": {
@@ -46,81 +38,6 @@ MODES = {
     "crssm": "the paper's cRSSM: context fed to the RSSM's GRU input, decoder, reward, "
     "continue, actor and critic",
 }
-KEY_HELP = {
-    "env.name": "environment (env= is the preset that sets it; above)",
-    "env.obs": "observations (alias obs; above)",
-    "env.num_envs": "parallel envs per agent",
-    "env.time_limit_terminal": "the time-limit step counts as terminal (as the authors ran)",
-    "env.dynamics": "CartPole only: our MJCF model (mjx) or CARL's analytic step (carl)",
-    "env.num_contexts": "training contexts sampled per seed (sampled settings)",
-    "env.solver": "Walker only: fast (2 / 5 solver iterations, MJX speed tuning) or "
-    "dm_control (10 / 20 with eulerdamp: dm_control's stepping)",
-    "env.context": "the context of setting=specific, e.g. 9.8,0.5 (physical units)",
-    "model.deter": "GRU (deterministic state) units of the RSSM",
-    "model.hidden": "hidden units of the RSSM's input and prior / posterior layers",
-    "model.stoch": "stochastic latents of the RSSM",
-    "model.classes": "classes per stochastic latent",
-    "model.enc_layers": "vector encoder MLP layers",
-    "model.enc_units": "vector encoder MLP units",
-    "model.dec_layers": "vector decoder MLP layers",
-    "model.dec_units": "vector decoder MLP units",
-    "model.head_layers": "MLP layers of the reward, continue, actor and critic heads",
-    "model.head_units": "MLP units of those heads",
-    "model.cnn_depth": "channels of the first image encoder / last decoder layer",
-    "model.bins": "twohot bins of the reward and critic heads",
-    "model.unimix": "uniform mix into the latent and discrete action distributions",
-    "model.free_bits": "KL free bits (nats, on the KL summed over latents)",
-    "model.dyn_scale": "loss scale of the dynamics KL (trains the prior)",
-    "model.rep_scale": "loss scale of the representation KL (trains the posterior)",
-    "model.horizon": "imagination steps per update",
-    "model.discount_horizon": "1 / (1 - discount)",
-    "model.lam": "lambda of the lambda-returns",
-    "model.actor_entropy": "actor entropy bonus",
-    "model.actor_min_std": "continuous actions: lowest std",
-    "model.actor_max_std": "continuous actions: highest std",
-    "model.slow_critic_fraction": "EMA fraction of the slow critic per update",
-    "model.slow_critic_reg": "weight of the critic's loss towards the slow critic",
-    "model.retnorm_decay": "EMA decay of the return percentiles",
-    "model.retnorm_limit": "returns are divided by max(limit, P_hi - P_lo)",
-    "model.retnorm_lo": "lower return percentile",
-    "model.retnorm_hi": "upper return percentile",
-    "model.model_lr": "world model Adam learning rate",
-    "model.model_eps": "world model Adam epsilon",
-    "model.model_clip": "world model gradient global-norm clip",
-    "model.actor_lr": "actor Adam learning rate",
-    "model.actor_eps": "actor Adam epsilon",
-    "model.actor_clip": "actor gradient global-norm clip",
-    "model.critic_lr": "critic Adam learning rate",
-    "model.critic_eps": "critic Adam epsilon",
-    "model.critic_clip": "critic gradient global-norm clip",
-    "model.compute_dtype": "dtype of the network matmuls (parameters stay float32)",
-    "model.scan_unroll": "steps per loop iteration of the RSSM scans (same math)",
-    "model.onehot_gather": "z W of the one-hot latent as row gathers (auto: CPU, f32)",
-    "model.observe_taps": "observe-scan weight gradients once after the scan (faster; off)",
-    "model.counterfactual_fraction": "crssm: share of imagination starts in sampled contexts",
-    "train.steps": "env steps per agent over all its envs, prefill included; 0 = the "
-    "paper's budget (50k CartPole, 500k Walker)",
-    "train.batch": "replay windows per update (B)",
-    "train.length": "steps per replay window (T)",
-    "train.train_ratio": "replayed steps per env step",
-    "train.replay_capacity": "replay rows per agent; 0 = every row the run writes",
-    "train.prefill": "replay windows of random-policy data before learning",
-    "train.chunk_iters": "env iterations per jitted chunk (one log line each)",
-    "train.checkpoint_every": "chunks (not env steps) between checkpoints",
-    "train.deterministic_eval": "dream.py acts with the actor's mode by default",
-    "mode": "how the agent sees the context (above)",
-    "setting": "training setting(s), comma-separated, each with every seed (above)",
-    "seeds": "seed labels, comma-separated (alias seed): one agent each",
-    "devices": "devices the agent axis is split over; 0 = all visible",
-    "run_dir": "run directory; empty = runs/<env>-<obs>-<mode>-<settings>-s<seeds>-<time>",
-    "resume": "continue the run in this directory (only steps may grow)",
-    "progress": "progress bar on stderr",
-    "evaluate": "after training, evaluate on the 84-context grid (50 episodes)",
-}
-
-
-def _choices(tp) -> tuple | None:
-    return typing.get_args(tp) if typing.get_origin(tp) is Literal else None
 
 
 def help_text() -> str:
@@ -155,13 +72,13 @@ def help_text() -> str:
             if dataclasses.is_dataclass(v):
                 walk(v, key + ".")
                 continue
-            text = KEY_HELP[key]
-            choices = _choices(hints[f.name])
+            text = f.metadata["help"]
+            choices = choices_of(hints[f.name])
             if choices and key not in ("mode", "env.name", "env.obs"):
                 text += f" [{'|'.join(choices)}]"
-            rng = RANGES.get(key)
-            if rng and rng[1] not in text:
-                text += f" [{rng[1]}]"
+            rng = f.metadata.get("check")
+            if rng and rng.need not in text:
+                text += f" [{rng.need}]"
             lines.append(f"  {key:30s} {v!r:12s} {text}")
 
     walk(Config(), "")

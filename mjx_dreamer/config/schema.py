@@ -1,18 +1,36 @@
-"""Frozen config tree, named presets and the ``key=value`` command line (imports no jax)."""
+"""The frozen config tree of a training run and its ``key=value`` command line (no jax).
+
+Every key's meaning and allowed range are metadata of its field (config/options.py);
+the presets that overlay the defaults are in config/presets.py.
+"""
 
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import json
 import math
-import types
 import typing
 from dataclasses import dataclass, field
 from fractions import Fraction
 from typing import Literal
 
 from envs import contexts as env_contexts
+from mjx_dreamer.config.options import (
+    NONNEG,
+    POS,
+    UNIT,
+    UNIT_OPEN,
+    Check,
+    ConfigError,
+    at_least,
+    between,
+    check,
+    coerce,
+    did_you_mean,
+    opt,
+    short,
+)
+from mjx_dreamer.config.presets import MODEL_TRAIN, PRESETS
 
 ENV_BUDGET = {"cartpole": 50_000, "walker": 500_000}
 SEED_LABELS = (0, 42, 1337, 13, 71, 1994, 1997, 908, 2102, 3)
@@ -37,79 +55,115 @@ def seed_set_of(label: int) -> int | None:
     return k if k >= 1 and i < len(SEED_LABELS) else None
 
 
-class ConfigError(ValueError):
-    """A bad command-line key or value (printed as one line by the entry scripts)."""
-
-
 @dataclass(frozen=True)
 class EnvConfig:
-    name: Literal["cartpole", "walker"] = "cartpole"
-    obs: Literal["features", "pixels"] = "features"
-    num_envs: int = 4  # parallel envs per agent (authors: 4)
-    time_limit_terminal: bool = True  # truncation marked terminal, as the authors ran
-    dynamics: Literal["mjx", "carl"] = (
-        "mjx"  # cartpole only: carl = CARL's analytic step
+    name: Literal["cartpole", "walker"] = opt(
+        "cartpole", "environment (env= is the preset that sets it; above)"
     )
-    # walker only: fast = 2 Newton / 5 line-search iterations, eulerdamp off (MJX
-    # speed tuning); dm_control = 10 / 20 with eulerdamp, dm_control's stepping.
-    solver: Literal["fast", "dm_control"] = "fast"
-    num_contexts: int = 100  # training contexts sampled per seed
-    context: tuple[float, ...] = ()  # the single context of setting=specific
+    obs: Literal["features", "pixels"] = opt(
+        "features", "observations (alias obs; above)"
+    )
+    num_envs: int = opt(4, "parallel envs per agent", POS)
+    time_limit_terminal: bool = opt(
+        True, "the time-limit step counts as terminal (as the authors ran)"
+    )
+    dynamics: Literal["mjx", "carl"] = opt(
+        "mjx", "CartPole only: our MJCF model (mjx) or CARL's analytic step (carl)"
+    )
+    solver: Literal["fast", "dm_control"] = opt(
+        "fast",
+        "Walker only: fast (2 / 5 solver iterations, MJX speed tuning) or dm_control (10 / 20 with eulerdamp: dm_control's stepping)",
+    )
+    num_contexts: int = opt(
+        100, "training contexts sampled per seed (sampled settings)", POS
+    )
+    context: tuple[float, ...] = opt(
+        (), "the context of setting=specific, e.g. 9.8,0.5 (physical units)"
+    )
 
 
 @dataclass(frozen=True)
 class ModelConfig:
-    deter: int = 512
-    hidden: int = 512
-    stoch: int = 32
-    classes: int = 32
-    enc_layers: int = 5  # the authors' vector encoder/decoder kept 5 x 1024
-    enc_units: int = 1024
-    dec_layers: int = 5
-    dec_units: int = 1024
-    head_layers: int = 2  # reward, continue, actor, critic
-    head_units: int = 512
-    cnn_depth: int = 32
-    bins: int = 255
-    unimix: float = 0.01
-    free_bits: float = 1.0
-    dyn_scale: float = 0.5
-    rep_scale: float = 0.1
-    horizon: int = 15
-    discount_horizon: float = 333.0
-    lam: float = 0.95
-    actor_entropy: float = 3e-4
-    actor_min_std: float = 0.1
-    actor_max_std: float = 1.0
-    slow_critic_fraction: float = 0.02
-    slow_critic_reg: float = 1.0
-    retnorm_decay: float = 0.99
-    retnorm_limit: float = 1.0
-    retnorm_lo: float = 5.0
-    retnorm_hi: float = 95.0
-    model_lr: float = 1e-4
-    model_eps: float = 1e-8
-    model_clip: float = 1000.0
-    actor_lr: float = 3e-5
-    actor_eps: float = 1e-5
-    actor_clip: float = 100.0
-    critic_lr: float = 3e-5
-    critic_eps: float = 1e-5
-    critic_clip: float = 100.0
-    compute_dtype: Literal["float32", "bfloat16"] = "float32"
-    # Steps per iteration of the observe / imagine scans: fewer, longer loop bodies
-    # cut per-iteration launch and sync costs on a GPU; same math, longer compile.
-    scan_unroll: int = 1
-    # The one-hot latent's share of a first layer as row gathers, not a matmul (same
-    # math; faster on a CPU): auto = on a CPU in float32.
-    onehot_gather: Literal["auto", "on", "off"] = "auto"
-    # The observe scan's weight gradients as one product each after the scan, not
-    # accumulated step by step in the backward loop (same math, faster; mjx_dreamer/
-    # scan_taps). Off by default: with it, an agent trained in a batch drifts from the
-    # same agent trained alone beyond rounding level (docs/benchmarks.md, section 9.4).
-    observe_taps: Literal["on", "off"] = "off"
-    counterfactual_fraction: float = (
-        0.0  # crssm: imagination starts in sampled contexts
+    deter: int = opt(512, "GRU (deterministic state) units of the RSSM", POS)
+    hidden: int = opt(
+        512, "hidden units of the RSSM's input and prior / posterior layers", POS
+    )
+    stoch: int = opt(32, "stochastic latents of the RSSM", POS)
+    classes: int = opt(32, "classes per stochastic latent", POS)
+    enc_layers: int = opt(5, "vector encoder MLP layers", NONNEG)
+    enc_units: int = opt(1024, "vector encoder MLP units", POS)
+    dec_layers: int = opt(5, "vector decoder MLP layers", NONNEG)
+    dec_units: int = opt(1024, "vector decoder MLP units", POS)
+    head_layers: int = opt(
+        2, "MLP layers of the reward, continue, actor and critic heads", NONNEG
+    )
+    head_units: int = opt(512, "MLP units of those heads", POS)
+    cnn_depth: int = opt(
+        32, "channels of the first image encoder / last decoder layer", POS
+    )
+    bins: int = opt(255, "twohot bins of the reward and critic heads", at_least(2))
+    unimix: float = opt(
+        0.01, "uniform mix into the latent and discrete action distributions", UNIT_OPEN
+    )
+    free_bits: float = opt(
+        1.0, "KL free bits (nats, on the KL summed over latents)", NONNEG
+    )
+    dyn_scale: float = opt(
+        0.5, "loss scale of the dynamics KL (trains the prior)", NONNEG
+    )
+    rep_scale: float = opt(
+        0.1, "loss scale of the representation KL (trains the posterior)", NONNEG
+    )
+    horizon: int = opt(15, "imagination steps per update", POS)
+    discount_horizon: float = opt(333.0, "1 / (1 - discount)", at_least(1))
+    lam: float = opt(0.95, "lambda of the lambda-returns", UNIT)
+    actor_entropy: float = opt(0.0003, "actor entropy bonus", NONNEG)
+    actor_min_std: float = opt(0.1, "continuous actions: lowest std", POS)
+    actor_max_std: float = opt(1.0, "continuous actions: highest std", POS)
+    slow_critic_fraction: float = opt(
+        0.02,
+        "EMA fraction of the slow critic per update",
+        Check(lambda v: 0 < v <= 1, "in (0, 1]"),
+    )
+    slow_critic_reg: float = opt(
+        1.0, "weight of the critic's loss towards the slow critic", NONNEG
+    )
+    retnorm_decay: float = opt(0.99, "EMA decay of the return percentiles", UNIT_OPEN)
+    retnorm_limit: float = opt(
+        1.0, "returns are divided by max(limit, P_hi - P_lo)", POS
+    )
+    retnorm_lo: float = opt(
+        5.0, "lower return percentile", between(0, 100, "a percentile in [0, 100]")
+    )
+    retnorm_hi: float = opt(
+        95.0, "upper return percentile", between(0, 100, "a percentile in [0, 100]")
+    )
+    model_lr: float = opt(0.0001, "world model Adam learning rate", POS)
+    model_eps: float = opt(1e-08, "world model Adam epsilon", POS)
+    model_clip: float = opt(1000.0, "world model gradient global-norm clip", POS)
+    actor_lr: float = opt(3e-05, "actor Adam learning rate", POS)
+    actor_eps: float = opt(1e-05, "actor Adam epsilon", POS)
+    actor_clip: float = opt(100.0, "actor gradient global-norm clip", POS)
+    critic_lr: float = opt(3e-05, "critic Adam learning rate", POS)
+    critic_eps: float = opt(1e-05, "critic Adam epsilon", POS)
+    critic_clip: float = opt(100.0, "critic gradient global-norm clip", POS)
+    compute_dtype: Literal["float32", "bfloat16"] = opt(
+        "float32", "dtype of the network matmuls (parameters stay float32)"
+    )
+    # Fewer, longer loop bodies cut per-iteration launch and sync costs on a GPU.
+    scan_unroll: int = opt(
+        1, "steps per loop iteration of the RSSM scans (same math)", POS
+    )
+    onehot_gather: Literal["auto", "on", "off"] = opt(
+        "auto", "z W of the one-hot latent as row gathers (auto: CPU, f32)"
+    )
+    # Off by default: with it, an agent trained in a batch drifts from the same agent
+    # trained alone beyond rounding level (docs/benchmarks.md, section 9.4).
+    observe_taps: Literal["on", "off"] = opt(
+        "off", "observe-scan weight gradients once after the scan (faster; off)"
+    )
+    counterfactual_fraction: float = opt(
+        0.0, "crssm: share of imagination starts in sampled contexts", UNIT
     )
 
     @property
@@ -119,17 +173,29 @@ class ModelConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    steps: int = 0  # env steps per agent; 0 = the paper's budget for the env
-    batch: int = 16
-    length: int = 64
-    train_ratio: float = 512.0  # replayed steps per env step (DreamerV3)
-    replay_capacity: int = (
-        0  # rows per agent; 0 = all the run writes (never evicts, as 1e6 FIFO)
+    steps: int = opt(
+        0,
+        "env steps per agent over all its envs, prefill included; 0 = the paper's budget (50k CartPole, 500k Walker)",
+        at_least(0, ">= 0 (0 = the paper's budget)"),
     )
-    prefill: int = 1024  # windows in replay before learning starts
-    chunk_iters: int = 250  # env iterations per jitted chunk
-    checkpoint_every: int = 4  # chunks between checkpoints
-    deterministic_eval: bool = False
+    batch: int = opt(16, "replay windows per update (B)", POS)
+    length: int = opt(64, "steps per replay window (T)", POS)
+    train_ratio: float = opt(512.0, "replayed steps per env step", POS)
+    replay_capacity: int = opt(
+        0,
+        "replay rows per agent; 0 = every row the run writes",
+        at_least(0, ">= 0 (0 = every row the run writes)"),
+    )
+    prefill: int = opt(
+        1024, "replay windows of random-policy data before learning", POS
+    )
+    chunk_iters: int = opt(
+        250, "env iterations per jitted chunk (one log line each)", POS
+    )
+    checkpoint_every: int = opt(4, "chunks (not env steps) between checkpoints", POS)
+    deterministic_eval: bool = opt(
+        False, "dream.py acts with the actor's mode by default"
+    )
 
 
 @dataclass(frozen=True)
@@ -137,15 +203,25 @@ class Config:
     env: EnvConfig = field(default_factory=EnvConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
-    mode: Literal["default", "hidden", "concat", "crssm"] = "crssm"
-    setting: tuple[str, ...] = ("dual",)  # several = agents batched in one program
-    seeds: tuple[int, ...] = (0,)
-    devices: int = 0  # devices the agent axis is split over; 0 = all visible
-    run_dir: str = ""
-    resume: str = ""
-    progress: bool = True
-    evaluate: bool = (
-        False  # evaluate on the 84-context grid (50 episodes) after training
+    mode: Literal["default", "hidden", "concat", "crssm"] = opt(
+        "crssm", "how the agent sees the context (above)"
+    )
+    setting: tuple[str, ...] = opt(
+        ("dual",), "training setting(s), comma-separated, each with every seed (above)"
+    )
+    seeds: tuple[int, ...] = opt(
+        (0,), "seed labels, comma-separated (alias seed): one agent each"
+    )
+    devices: int = opt(
+        0, "devices the agent axis is split over; 0 = all visible", NONNEG
+    )
+    run_dir: str = opt(
+        "", "run directory; empty = runs/<env>-<obs>-<mode>-<settings>-s<seeds>-<time>"
+    )
+    resume: str = opt("", "continue the run in this directory (only steps may grow)")
+    progress: bool = opt(True, "progress bar on stderr")
+    evaluate: bool = opt(
+        False, "after training, evaluate on the 84-context grid (50 episodes)"
     )
 
     @property
@@ -177,91 +253,6 @@ class Config:
         return self.train.length - 1 + math.ceil(self.train.prefill / self.env.num_envs)
 
 
-# Presets are overlays: each names only the fields it changes from its group's defaults
-# (the dataclass defaults above) and is applied before any key=value override.
-_TINY = dict(  # the small networks shared by the debug and cpu presets
-    deter=64,
-    hidden=64,
-    stoch=8,
-    classes=8,
-    enc_layers=2,
-    enc_units=64,
-    dec_layers=2,
-    dec_units=64,
-    head_units=64,
-    cnn_depth=8,
-)
-PRESETS: dict[str, dict[str, dict[str, object]]] = {
-    "env": {
-        "cartpole": dict(name="cartpole"),
-        "walker": dict(name="walker"),
-    },
-    "model": {
-        "small": {},  # the authors' DreamerV3 "small": the defaults
-        # Every code path at tiny sizes: seconds on a CPU (tests).
-        "debug": _TINY | dict(head_layers=1, horizon=5),
-        # CPU-sized but learning: the README's first command (minutes on 2 cores).
-        "cpu": _TINY
-        | dict(
-            # ~3k updates instead of the paper's 25k: larger steps so it learns in minutes.
-            model_lr=3e-4,
-            actor_lr=1e-4,
-            # At 1e-4 the critic's value climbed ~10 per 1k env steps and the return
-            # stalled at 200-300; 3e-4 reached >= 475 in 10 min for 3 of 5 seeds
-            # (bench/results/learn-cartpole-10min-*-cpu-2026-12-15.json).
-            critic_lr=3e-4,
-            # 63 twohot bins, not 255: the 255-wide reward/critic outputs over every
-            # imagined step were half of the update on a CPU; 63 bins doubled updates/s
-            # and learned faster per wall second (bench/results/learn-cartpole-*).
-            bins=63,
-        ),
-        # The zero-shot study on one GPU (docs/study.md): the small config's algorithm
-        # and constants at half its widths and a quarter of its latent size, so a
-        # program of 30-40 such agents costs about what one small agent costs there.
-        # Learning rates as model=cpu: it gets 12.5k updates, half the small config's.
-        "study": dict(
-            deter=256,
-            hidden=256,
-            stoch=16,
-            classes=16,
-            enc_layers=3,
-            enc_units=256,
-            dec_layers=3,
-            dec_units=256,
-            head_layers=2,
-            head_units=256,
-            cnn_depth=16,
-            model_lr=3e-4,
-            actor_lr=1e-4,
-            critic_lr=3e-4,
-        ),
-    },
-    "train": {
-        "paper": {},  # the authors' batch, length, train ratio and budget
-        "debug": dict(
-            batch=4,
-            length=16,
-            train_ratio=64.0,
-            replay_capacity=10_000,
-            prefill=64,
-            chunk_iters=50,
-            steps=2_000,
-        ),
-        "cpu": dict(
-            batch=8,
-            length=32,
-            train_ratio=128.0,  # measured best of 32 / 64 / 128 per wall second
-            prefill=256,
-            chunk_iters=250,
-            steps=12_000,
-        ),
-        # B x T as the paper; train ratio 256 (12.5k updates in CartPole's 50k steps).
-        "study": dict(train_ratio=256.0),
-    },
-}
-# model=<name> also applies train=<MODEL_TRAIN[name]> unless train= is given: each
-# model preset trains with the batch, ratio and budget it was tuned for.
-MODEL_TRAIN = {"small": "paper", "debug": "debug", "cpu": "cpu", "study": "study"}
 # Training settings: which contexts an agent trains on (dim 0 is gravity; dim 1 is
 # CartPole's pole length or Walker's actuator strength).
 SETTINGS = {
@@ -276,12 +267,6 @@ SETTINGS = {
 ALIASES = {"obs": "env.obs", "steps": "train.steps", "seed": "seeds"}
 
 
-def did_you_mean(word: str, choices, cutoff: float = 0.6) -> str:
-    """'; did you mean 'x'?' for the closest of choices, or '' when none is close."""
-    hint = difflib.get_close_matches(word, list(choices), n=1, cutoff=cutoff)
-    return f"; did you mean {hint[0]!r}?" if hint else ""
-
-
 def _is_dc(tp) -> bool:
     return isinstance(tp, type) and dataclasses.is_dataclass(tp)
 
@@ -290,49 +275,26 @@ def _hints(cls) -> dict[str, object]:
     return typing.get_type_hints(cls)
 
 
-def coerce(key: str, raw: str, tp):
-    """Convert a CLI string to the annotated type (ints with _, bools, tuples, Literals)."""
-    origin = typing.get_origin(tp)
-    if origin is Literal:
-        choices = typing.get_args(tp)
-        if raw not in choices:
-            extra = did_you_mean(raw, choices)
-            raise ConfigError(f"{key}={raw!r} is not one of {list(choices)}{extra}")
-        return raw
-    if origin is tuple:
-        (elem, *_rest) = typing.get_args(tp)
-        parts = [p for p in raw.split(",") if p.strip()]
-        return tuple(coerce(key, p.strip(), elem) for p in parts)
-    if tp is bool:
-        if raw.lower() in ("1", "true", "yes", "on"):
-            return True
-        if raw.lower() in ("0", "false", "no", "off"):
-            return False
-        raise ConfigError(f"{key}={raw!r} is not a bool (true/false)")
-    try:
-        if tp is int:
-            return int(raw.replace("_", ""))
-        if tp is float:
-            return float(raw.replace("_", ""))
-    except ValueError:
-        raise ConfigError(f"{key}={raw!r} is not a valid {tp.__name__}") from None
-    if tp is str:
-        return raw
-    if origin in (types.UnionType, typing.Union):
-        return raw
-    raise ConfigError(f"cannot parse {key}={raw!r}")
+def leaf_fields(cls=Config, prefix: str = "") -> dict[str, dataclasses.Field]:
+    """Every dotted leaf key of the config tree -> its dataclass field (help, range)."""
+    out = {}
+    hints = _hints(cls)
+    for f in dataclasses.fields(cls):
+        if _is_dc(hints[f.name]):
+            out |= leaf_fields(hints[f.name], prefix + f.name + ".")
+        else:
+            out[prefix + f.name] = f
+    return out
 
 
 def all_keys(cls=Config, prefix: str = "") -> list[str]:
-    """Every dotted leaf key of the config tree (for --help and suggestions)."""
+    """Every dotted key of the config tree, groups too (for --help and suggestions)."""
     keys = []
     for name, tp in _hints(cls).items():
         full = prefix + name
+        keys.append(full)
         if _is_dc(tp):
-            keys.append(full)
             keys += all_keys(tp, full + ".")
-        else:
-            keys.append(full)
     return keys
 
 
@@ -365,7 +327,7 @@ def parse(argv: list[str], base: Config | None = None) -> Config:
     for arg in argv:
         if "=" not in arg:
             raise ConfigError(
-                f"argument {arg!r} is not of the form key=value (see --help)"
+                f"argument {short(arg)!r} is not of the form key=value (see --help)"
             )
         key, raw = arg.split("=", 1)
         pairs.append((ALIASES.get(key, key), raw))
@@ -379,7 +341,8 @@ def parse(argv: list[str], base: Config | None = None) -> Config:
     for group, name in presets.items():
         if name not in PRESETS[group]:
             raise ConfigError(
-                f"{group}={name!r} is not a preset; choose from {list(PRESETS[group])}"
+                f"{group}={short(name)!r} is not a preset; choose from "
+                f"{list(PRESETS[group])}"
             )
         defaults = type(getattr(Config(), group))()
         overlay = dataclasses.replace(defaults, **PRESETS[group][name])
@@ -415,49 +378,6 @@ def steps_written(cfg: Config) -> int:
 CONTEXT_BOUNDS = {
     name: tuple(zip(s.names, s.lower, s.strict, strict=True))
     for name, s in env_contexts.SPACES.items()
-}
-
-_POS, _NONNEG = (lambda v: v > 0, "> 0"), (lambda v: v >= 0, ">= 0")
-_UNIT = (lambda v: 0 <= v <= 1, "in [0, 1]")
-_UNIT_OPEN = (lambda v: 0 <= v < 1, "in [0, 1)")
-# Allowed range of every numeric key; units and meanings are in cli.HELP.
-RANGES = {
-    "devices": _NONNEG,
-    "env.num_envs": _POS,
-    "env.num_contexts": _POS,
-    **{f"model.{k}": _POS for k in ("deter", "hidden", "stoch", "classes")},
-    **{f"model.{k}": _POS for k in ("enc_units", "dec_units", "head_units")},
-    **{f"model.{k}": _NONNEG for k in ("enc_layers", "dec_layers", "head_layers")},
-    "model.cnn_depth": _POS,
-    "model.bins": (lambda v: v >= 2, ">= 2"),
-    "model.unimix": _UNIT_OPEN,
-    "model.free_bits": _NONNEG,
-    "model.dyn_scale": _NONNEG,
-    "model.rep_scale": _NONNEG,
-    "model.horizon": _POS,
-    "model.discount_horizon": (lambda v: v >= 1, ">= 1"),
-    "model.lam": _UNIT,
-    "model.actor_entropy": _NONNEG,
-    "model.actor_min_std": _POS,
-    "model.actor_max_std": _POS,
-    "model.slow_critic_fraction": (lambda v: 0 < v <= 1, "in (0, 1]"),
-    "model.slow_critic_reg": _NONNEG,
-    "model.retnorm_decay": _UNIT_OPEN,
-    "model.retnorm_limit": _POS,
-    "model.retnorm_lo": (lambda v: 0 <= v <= 100, "a percentile in [0, 100]"),
-    "model.retnorm_hi": (lambda v: 0 <= v <= 100, "a percentile in [0, 100]"),
-    **{
-        f"model.{n}_{k}": _POS
-        for n in ("model", "actor", "critic")
-        for k in ("lr", "eps", "clip")
-    },
-    "model.scan_unroll": _POS,
-    "model.counterfactual_fraction": _UNIT,
-    "train.steps": (_NONNEG[0], ">= 0 (0 = the paper's budget)"),
-    **{f"train.{k}": _POS for k in ("batch", "length", "prefill", "chunk_iters")},
-    "train.train_ratio": _POS,
-    "train.replay_capacity": (_NONNEG[0], ">= 0 (0 = every row the run writes)"),
-    "train.checkpoint_every": _POS,
 }
 
 
@@ -517,10 +437,8 @@ def validate(cfg: Config) -> Config:
                 f"{name}={','.join(map(str, values))} repeats {dup[0]}: each agent "
                 "must be a distinct (setting, seed)"
             )
-    for key, (ok, need) in RANGES.items():
-        v = _get(cfg, key)
-        if (isinstance(v, float) and not math.isfinite(v)) or not ok(v):
-            raise ConfigError(f"{key} must be {need}, got {v!r}")
+    for key, f in leaf_fields().items():
+        check(key, _get(cfg, key), f)
     m = cfg.model
     if m.actor_max_std < m.actor_min_std:
         raise ConfigError(
@@ -569,10 +487,3 @@ def from_dict(d: dict) -> Config:
 
 def dumps(cfg: Config) -> str:
     return json.dumps(to_dict(cfg), indent=2, sort_keys=True)
-
-
-def help_text() -> str:
-    """train.py --help (config_help.help_text)."""
-    from mjx_dreamer.config.help import help_text as text
-
-    return text()

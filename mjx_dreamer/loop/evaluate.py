@@ -10,7 +10,7 @@ import jax.numpy as jnp
 from envs.base import Env
 from mjx_dreamer.agent.dreamer import Agent, AgentParams
 from mjx_dreamer.loop import rollout
-from mjx_dreamer.run.sharding import over_agents
+from mjx_dreamer.loop.sharding import over_agents
 
 Array = jax.Array
 

@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from envs.contexts import VARIED
 from mjx_dreamer.agent.rssm import RSSMState
 from mjx_dreamer.agent.world_model import WorldModel
 from mjx_dreamer.loop.rollout import Policy
@@ -44,7 +45,6 @@ RECORD_STEPS = (
     100,
     250,
 )  # estimates saved after these observed steps
-VARIED = {"single_0": (0,), "single_1": (1,), "dual": (0, 1)}
 
 
 class InferSpec(NamedTuple):

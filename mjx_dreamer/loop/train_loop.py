@@ -8,12 +8,12 @@ import jax
 import jax.numpy as jnp
 
 from envs.base import Env, EnvState
-from mjx_dreamer.agent.dreamer import Agent, AgentState
+from mjx_dreamer.agent.dreamer import Agent, AgentState, env_agent
 from mjx_dreamer.config import Config
+from mjx_dreamer.config.specs import agent_specs
 from mjx_dreamer.loop import replay as rb
 from mjx_dreamer.loop import rollout
-from mjx_dreamer.run.rundir import agent_specs, build_agent
-from mjx_dreamer.run.sharding import agent_mesh, over_agents
+from mjx_dreamer.loop.sharding import agent_mesh, over_agents
 
 Array = jax.Array
 
@@ -63,7 +63,7 @@ def _episode_stats(state: EnvState) -> dict[str, Array]:
 
 def make_program(cfg: Config, env: Env) -> Program:
     """Build the agent and the jitted, agent-vmapped init / prefill / train chunks."""
-    agent = build_agent(cfg, env)
+    agent = env_agent(cfg.model, cfg.mode, env)
     n = cfg.env.num_envs
     t = cfg.train
     capacity = max(-(-cfg.capacity // n), t.length + 1)

@@ -1,5 +1,11 @@
 """Checkpoints: a pytree's arrays and metadata in one atomic, sha256-checked flax msgpack.
 
+Format 2 keys every array by its path in the tree (``jax.tree_util.keystr``: e.g.
+``.agent.wm['rssm']['gru']['kernel']``) and lists the paths in the tree's flatten order,
+so a tree whose order changes still loads each array into its own place, and a renamed
+or missing leaf is refused by name. Format 1 (arrays keyed by flatten index, no format
+number) is read through ``_from_format_1``; a newer format is refused with one line.
+
 jax, flax and the replay module are imported inside the functions that need them, so the
 entry scripts can check a run directory with this module before jax starts (seconds).
 """
@@ -14,6 +20,7 @@ from mjx_dreamer.run.files import CheckpointError, _read, unverified, write_chec
 
 CHECKPOINT = "checkpoint.msgpack"
 AGENT_FILE = "agent.msgpack"  # the parameters alone: what evaluation and dreams read
+FORMAT = 2  # path-keyed arrays (format 1: keyed by flatten index)
 
 
 def acting_file(run_dir: str) -> str:
@@ -27,7 +34,8 @@ class Stored(NamedTuple):
 
     path: str
     meta: dict
-    leaves: dict  # {"0": np.ndarray, ...} in the tree's flatten order
+    leaves: dict  # {tree path: np.ndarray} (format 1: {"0": ..., "1": ...})
+    format: int
 
 
 def read_checkpoint(run_dir: str, name: str = CHECKPOINT) -> Stored:
@@ -39,13 +47,19 @@ def read_checkpoint(run_dir: str, name: str = CHECKPOINT) -> Stored:
     try:
         tree = serialization.msgpack_restore(payload)
         meta, leaves = json.loads(tree["meta"]), tree["leaves"]
+        version = int(tree.get("format", 1))
     except Exception as e:  # msgpack raises many types on truncated data
         raise CheckpointError(
             f"corrupt checkpoint {path}: {type(e).__name__}"
         ) from None
+    if version > FORMAT:
+        raise CheckpointError(
+            f"checkpoint {path} has format {version}; this version reads formats 1 to "
+            f"{FORMAT} (a newer mjx-dreamer wrote it)"
+        )
     if not verified:  # only a file that decodes is worth the warning
         unverified(path, "checkpoint")
-    return Stored(path, meta, leaves)
+    return Stored(path, meta, leaves, version)
 
 
 def save_checkpoint(run_dir: str, tree: Any, meta: dict, name: str = CHECKPOINT) -> str:
@@ -56,13 +70,18 @@ def save_checkpoint(run_dir: str, tree: Any, meta: dict, name: str = CHECKPOINT)
     import jax
     from flax import serialization
 
-    from mjx_dreamer.run import sharding
+    from mjx_dreamer.loop import sharding
 
-    leaves = jax.tree.leaves(sharding.to_host(tree))
+    flat, _ = jax.tree_util.tree_flatten_with_path(sharding.to_host(tree))
     path = os.path.join(run_dir, name)
     if sharding.is_main():
-        stored = {str(i): x for i, x in enumerate(leaves)}
-        payload = {"meta": json.dumps(meta), "leaves": stored}
+        keys = [jax.tree_util.keystr(p) for p, _ in flat]
+        payload = {
+            "format": FORMAT,
+            "meta": json.dumps(meta),
+            "order": keys,
+            "leaves": dict(zip(keys, (x for _, x in flat), strict=True)),
+        }
         write_checked(path, serialization.msgpack_serialize(payload))
     return path
 
@@ -77,25 +96,43 @@ def load_checkpoint(
     """
     import jax
 
-    path, meta, leaves_in = stored or read_checkpoint(run_dir, name)
+    path, meta, leaves_in, version = stored or read_checkpoint(run_dir, name)
     if callable(template):
         template = template(meta)
-    specs, treedef = jax.tree.flatten(template)
-    if len(leaves_in) != len(specs):
+    flat, treedef = jax.tree_util.tree_flatten_with_path(template)
+    keys = [jax.tree_util.keystr(p) for p, _ in flat]
+    if version == 1:
+        leaves_in = _from_format_1(path, leaves_in, keys)
+    missing = [k for k in keys if k not in leaves_in]
+    extra = [k for k in leaves_in if k not in set(keys)]
+    if missing or extra:
+        what = (
+            f"lacks {missing[0]}" if missing else f"has {extra[0]}, which it does not"
+        )
         raise CheckpointError(
-            f"checkpoint {path} has {len(leaves_in)} arrays, the config expects {len(specs)}"
+            f"checkpoint {path} does not match the config: it {what} "
+            f"({len(leaves_in)} arrays stored, {len(keys)} expected)"
         )
     leaves = []
-    for i, spec in enumerate(specs):
-        x = leaves_in.get(str(i))
-        if x is None or x.shape != spec.shape or x.dtype != spec.dtype:
-            got = None if x is None else (x.shape, x.dtype)
+    for key, (_, spec) in zip(keys, flat, strict=True):
+        x = leaves_in[key]
+        if x.shape != spec.shape or x.dtype != spec.dtype:
             raise CheckpointError(
-                f"checkpoint {path} does not match the config (array {i}: "
-                f"{got} vs {(spec.shape, spec.dtype)})"
+                f"checkpoint {path} does not match the config ({key}: "
+                f"{(x.shape, x.dtype)} vs {(spec.shape, spec.dtype)})"
             )
         leaves.append(x)
     return jax.tree.unflatten(treedef, leaves), meta
+
+
+def _from_format_1(path: str, leaves: dict, keys: list[str]) -> dict:
+    """Format 1 (arrays keyed by flatten index) -> keyed by the template's paths; the
+    template's flatten order is the one the file was written in."""
+    if len(leaves) != len(keys) or set(leaves) != {str(i) for i in range(len(keys))}:
+        raise CheckpointError(
+            f"checkpoint {path} has {len(leaves)} arrays, the config expects {len(keys)}"
+        )
+    return {k: leaves[str(i)] for i, k in enumerate(keys)}
 
 
 def save_runner(run_dir: str, runner, meta: dict) -> None:
@@ -103,7 +140,7 @@ def save_runner(run_dir: str, runner, meta: dict) -> None:
     import jax
 
     from mjx_dreamer.loop import replay as rb
-    from mjx_dreamer.run import sharding
+    from mjx_dreamer.loop import sharding
 
     host = sharding.to_host(runner)
     replay = rb.trim(host.replay)

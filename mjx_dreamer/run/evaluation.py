@@ -13,9 +13,10 @@ import numpy as np
 from mjx_dreamer import config as C
 from mjx_dreamer.agent.context import method
 from mjx_dreamer.config import RANDOM_SEEDS
+from mjx_dreamer.loop import sharding
 from mjx_dreamer.loop.evaluate import make_evaluate
-from mjx_dreamer.run import files, sharding
-from mjx_dreamer.run.rundir import load_run
+from mjx_dreamer.run import files
+from mjx_dreamer.run.agents import load_run
 
 EVAL_FILE = "eval.jsonl"
 

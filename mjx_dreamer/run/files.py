@@ -130,8 +130,7 @@ def unverified(path: str, what: str) -> None:
     if path not in _warned:
         _warned.add(path)
         print(
-            f"warning: {what} {path} has no checksum (written by an older version); "
-            "loading it unverified",
+            f"warning: {what} {path} has no checksum header; loading it unverified",
             file=sys.stderr,
         )
 

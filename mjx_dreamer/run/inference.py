@@ -16,36 +16,13 @@ import warnings
 import jax
 import numpy as np
 
-from mjx_dreamer.agent.context import READS_CONTEXT
-from mjx_dreamer.loop import infer
+from mjx_dreamer.loop import infer, sharding
 from mjx_dreamer.loop.evaluate import make_evaluate
-from mjx_dreamer.run import files, sharding
+from mjx_dreamer.run import files, rundir
+from mjx_dreamer.run.agents import load_run
 from mjx_dreamer.run.evaluation import _rows, grid_indexer
-from mjx_dreamer.run.rundir import load_run
 
 INFER_FILE = "infer.jsonl"
-
-
-def check_run(run_dir: str) -> None:
-    """One-line ValueError before any compile when a run's agents read no context or
-    were trained on one context only."""
-    path = os.path.join(run_dir, "config.json")
-    if not os.path.isfile(path):
-        return  # load_run says what is wrong
-    with open(path) as f:
-        cfg = json.load(f)
-    mode, settings = cfg.get("mode"), cfg.get("setting", [])
-    fixed = [s for s in settings if s not in infer.VARIED]
-    if mode in READS_CONTEXT and fixed:
-        raise ValueError(
-            f"context=inferred: {run_dir} has setting={fixed[0]} agents, trained on one "
-            "context (inference is for setting single_0, single_1 or dual)"
-        )
-    if mode not in READS_CONTEXT:
-        raise ValueError(
-            f"context=inferred: {run_dir} has mode={mode} agents, which read no context "
-            f"(inference is for mode {' or '.join(READS_CONTEXT)})"
-        )
 
 
 def denormalize(space, x: np.ndarray) -> np.ndarray:
@@ -93,7 +70,7 @@ def evaluate_inferred(
 ) -> dict:
     """Evaluate every agent of a run on the 84-context grid with the context inferred."""
     spec = infer.check_spec(spec or infer.InferSpec())
-    check_run(run_dir)
+    rundir.check_inferable(run_dir)
     run = load_run(run_dir)
     cfg, env, specs, meta = run.cfg, run.env, run.specs, run.meta
     space = env.contexts

@@ -1,139 +1,96 @@
-"""A run's agents: who they are (specs, keys, training contexts) and the agent file.
+"""A run directory's config (no jax): read it, name a new one, resolve train.py's argv.
 
-A run directory holds two states of its G agents, both written at every checkpoint:
-
-- ``agent.msgpack`` (AGENT_FILE): the network parameters (``AgentParams``, leaves
-  [G, ...]), all that evaluation and dreams read. Loading it builds only the agent.
-- ``checkpoint.msgpack`` (checkpoint.CHECKPOINT): the whole training state (optimiser states,
-  replay, env states, PRNG keys) that ``resume=`` continues from.
-
-Run directories written before the agent file existed hold only the checkpoint;
-``load_run`` then takes the parameters out of it (reading the whole file).
+A run directory holds config.json, metrics.jsonl, tb/, the agent file and the
+checkpoint (run/checkpoint.py), and after evaluation eval.jsonl / infer.jsonl.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
-from typing import Any, NamedTuple
+import time
 
-import jax
-import numpy as np
-
-import envs
-from envs.base import Env
+from envs.contexts import VARIED
 from mjx_dreamer import config as C
-from mjx_dreamer.agent.dreamer import Agent, AgentParams, acting_params, make_agent
-from mjx_dreamer.run import checkpoint, files, sharding
-from mjx_dreamer.run.specs import AgentSpec, agent_specs
+from mjx_dreamer.agent.context import READS_CONTEXT
+from mjx_dreamer.run import files
+from mjx_dreamer.run.checkpoint import CHECKPOINT
 
-Array = jax.Array
-AGENT_FILE = checkpoint.AGENT_FILE
-
-
-def agent_key(seed_label: int) -> Array:
-    """PRNG key of an agent, derived from its seed label alone (batch-independent)."""
-    return jax.random.PRNGKey(seed_label)
+CONFIG = "config.json"
+# The keys train.py resume=<dir> may change; everything else is the run's.
+RESUME_KEYS = ("train.steps", "steps", "progress", "train.checkpoint_every", "evaluate")
 
 
-def training_pools(cfg: C.Config, env: Env) -> tuple[np.ndarray, np.ndarray]:
-    """Keys [G, 2] and training contexts [G, P, C] of every agent of agent_specs."""
-    space = env.contexts
-    keys, pools = [], []
-    for spec in agent_specs(cfg, space):
-        k_ctx = jax.random.fold_in(agent_key(spec.seed), 1)
-        pool = space.sample_train(
-            k_ctx, spec.setting, cfg.env.num_contexts, spec.context
-        )
-        pools.append(np.asarray(space.validate(pool)))
-        keys.append(np.asarray(agent_key(spec.seed)))
-    return np.stack(keys), np.stack(pools)
-
-
-def make_env(cfg: C.Config) -> Env:
-    """The episodic env of a config."""
-    return envs.from_config(cfg.env)
-
-
-def build_agent(cfg: C.Config, env: Env) -> Agent:
-    """The agent record of a config for this env's (static) sizes."""
-    return make_agent(
-        cfg.model,
-        cfg.mode,
-        env.obs_size,
-        env.action_size,
-        env.discrete,
-        env.pixels,
-        env.contexts.dim,
-    )
-
-
-def save(run_dir: str, runner, meta: dict) -> None:
-    """Write the checkpoint (whole runner) and the agent file of a batched runner.
-
-    Every process must call it (the agent shards are gathered); process 0 writes.
-    """
-    host = sharding.to_host(runner)
-    checkpoint.save_runner(run_dir, host, meta)
-    checkpoint.save_checkpoint(
-        run_dir, acting_params(host.agent), meta, name=AGENT_FILE
-    )
-
-
-def read_config(run_dir: str) -> C.Config:
-    """The Config of a run directory's config.json (CheckpointError if absent/corrupt)."""
-    path = os.path.join(run_dir, "config.json")
+def read_config(run_dir: str, need_checkpoint: bool = False) -> C.Config:
+    """The Config of a run directory's config.json; CheckpointError (one line) when it
+    is not a run directory, the file is damaged, or (need_checkpoint) it has none."""
+    if not os.path.isdir(run_dir):
+        raise files.CheckpointError(f"{run_dir} is not a directory")
+    path = os.path.join(run_dir, CONFIG)
     if not os.path.isfile(path):
-        raise files.CheckpointError(
-            f"{run_dir} is not a run directory (no config.json)"
-        )
+        raise files.CheckpointError(f"{run_dir} is not a run directory (no {CONFIG})")
     try:
         with open(path) as f:
-            return C.from_dict(json.load(f))
-    except (json.JSONDecodeError, TypeError) as e:
-        raise files.CheckpointError(f"corrupt config.json in {run_dir}: {e}") from None
-
-
-class Run(NamedTuple):
-    """A trained run as evaluation and dreams see it: the agent, not the trainer."""
-
-    cfg: C.Config
-    env: Env
-    agent: Agent
-    params: AgentParams  # leaves [G, ...] host arrays
-    specs: list[AgentSpec]
-    mesh: Any  # sharding.agent_mesh over the G agents, or None
-    meta: dict  # {"chunk", "env_steps", ...} of the save the parameters come from
-
-
-def load_run(run_dir: str) -> Run:
-    """Read a run directory's agent file (or, for an older run, its checkpoint)."""
-    cfg = read_config(run_dir)
-    env = make_env(cfg)
-    agent = build_agent(cfg, env)
-    specs = agent_specs(cfg, env.contexts)
-    if os.path.isfile(os.path.join(run_dir, AGENT_FILE)):
-        keys = np.stack([np.asarray(agent_key(s.seed)) for s in specs])
-        template = jax.eval_shape(
-            jax.vmap(lambda k: acting_params(agent.init(k))), keys
-        )
-        params, meta = checkpoint.load_checkpoint(run_dir, template, name=AGENT_FILE)
-    elif os.path.isfile(os.path.join(run_dir, checkpoint.CHECKPOINT)):
-        params, meta = _params_from_checkpoint(run_dir, cfg, env)
-    else:
+            cfg = C.from_dict(json.load(f))
+    except (json.JSONDecodeError, TypeError, AttributeError) as e:
+        raise files.CheckpointError(f"corrupt {CONFIG} in {run_dir}: {e}") from None
+    if need_checkpoint and not os.path.isfile(os.path.join(run_dir, CHECKPOINT)):
         raise files.CheckpointError(
-            f"no checkpoint in {run_dir}: neither {AGENT_FILE} nor {checkpoint.CHECKPOINT} "
-            "(the run has not written its first checkpoint)"
+            f"no checkpoint at {os.path.join(run_dir, CHECKPOINT)}"
         )
-    mesh = sharding.agent_mesh(len(specs), cfg.devices)
-    return Run(cfg, env, agent, params, specs, mesh, meta)
+    return cfg
 
 
-def _params_from_checkpoint(run_dir: str, cfg: C.Config, env: Env):
-    """Older run dirs: the parameters out of the whole training checkpoint."""
-    from mjx_dreamer.loop.train_loop import make_program  # its Runner shapes the file
+def default_run_dir(cfg: C.Config) -> str:
+    """runs/<env>-<obs>-<mode>-<settings>-s<seeds>-<time>."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    settings = "+".join(cfg.setting)
+    seeds = "+".join(str(s) for s in cfg.seeds)
+    return os.path.join(
+        "runs", f"{cfg.env.name}-{cfg.env.obs}-{cfg.mode}-{settings}-s{seeds}-{stamp}"
+    )
 
-    program = make_program(cfg, env)
-    template = jax.eval_shape(program.init, *training_pools(cfg, env))
-    runner, meta = checkpoint.load_runner(run_dir, template)
-    return acting_params(runner.agent), meta
+
+def resolve(argv: list[str]) -> C.Config:
+    """train.py's argv -> Config; resume=<dir> starts from that run's config.json."""
+    resume = next((a.split("=", 1)[1] for a in argv if a.startswith("resume=")), "")
+    if not resume:
+        cfg = C.parse(argv)
+        run_dir = cfg.run_dir or default_run_dir(cfg)
+        if os.path.exists(os.path.join(run_dir, CHECKPOINT)):
+            # A fresh run would append to its metrics and replace its checkpoint.
+            raise C.ConfigError(
+                f"run_dir={run_dir} already holds a run: pass resume={run_dir} to "
+                "continue it, or choose another run_dir"
+            )
+        return dataclasses.replace(cfg, run_dir=run_dir)
+    try:
+        base = read_config(resume, need_checkpoint=True)
+    except files.CheckpointError as e:
+        raise C.ConfigError(f"cannot resume: {e}") from None
+    rest = [a for a in argv if not a.startswith("resume=")]
+    for a in rest:
+        if a.split("=", 1)[0] not in RESUME_KEYS:
+            raise C.ConfigError(
+                f"with resume= only {', '.join(RESUME_KEYS)} may change, not {a!r}"
+            )
+    cfg = C.parse(rest, base=base)
+    return dataclasses.replace(cfg, run_dir=resume, resume=resume)
+
+
+def check_inferable(run_dir: str) -> None:
+    """One-line ValueError (before anything is compiled) when a run's agents cannot
+    infer the context: their networks read none, or they trained on one context."""
+    cfg = read_config(run_dir)
+    fixed = [s for s in cfg.setting if s not in VARIED]
+    if cfg.mode not in READS_CONTEXT:
+        raise ValueError(
+            f"context=inferred: {run_dir} has mode={cfg.mode} agents, which read no "
+            f"context (inference is for mode {' or '.join(READS_CONTEXT)})"
+        )
+    if fixed:
+        raise ValueError(
+            f"context=inferred: {run_dir} has setting={fixed[0]} agents, trained on one "
+            "context (inference is for setting single_0, single_1 or dual)"
+        )

@@ -10,11 +10,11 @@ import jax
 import numpy as np
 
 from mjx_dreamer import config as C
-from mjx_dreamer.cli import common
 from mjx_dreamer.config import iters_per_chunk, num_chunks
+from mjx_dreamer.loop import sharding
 from mjx_dreamer.loop.train_loop import TERM_SUM, make_program
-from mjx_dreamer.run import checkpoint, files, rundir, sharding
-from mjx_dreamer.run.rundir import training_pools
+from mjx_dreamer.run import agents, checkpoint, files, rundir
+from mjx_dreamer.run.agents import training_pools
 
 EP_KEYS = ("episodes", "return_sum", "length_sum")
 
@@ -24,8 +24,6 @@ class NonFiniteError(RuntimeError):
 
 
 # The argv -> Config step imports no jax; it lives in cli (kept here for callers).
-resolve = common.resolve
-default_run_dir = common.default_run_dir
 
 
 def _reduce(metrics: dict) -> tuple[dict, dict]:
@@ -97,7 +95,7 @@ def _progress(cfg: C.Config, start: int):
 
 def train(cfg: C.Config) -> str:
     """Train every agent of cfg to cfg.total_steps env steps; returns the run dir."""
-    run_dir = cfg.run_dir or default_run_dir(cfg)
+    run_dir = cfg.run_dir or rundir.default_run_dir(cfg)
     if not cfg.resume and os.path.exists(os.path.join(run_dir, checkpoint.CHECKPOINT)):
         # A fresh run would append to its metrics and replace its checkpoint.
         raise C.ConfigError(
@@ -106,7 +104,7 @@ def train(cfg: C.Config) -> str:
         )
     # Read and verify the checkpoint before anything is built or compiled.
     stored = checkpoint.read_checkpoint(run_dir) if cfg.resume else None
-    env = rundir.make_env(cfg)
+    env = agents.make_env(cfg)
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
     if cfg.resume:
@@ -141,7 +139,7 @@ def train(cfg: C.Config) -> str:
                 **means,
             }
         )
-        rundir.save(run_dir, runner, {"chunk": 0, "env_steps": env_steps})
+        agents.save(run_dir, runner, {"chunk": 0, "env_steps": env_steps})
     last_good = env_steps
     tb, bar = (
         (_tensorboard(run_dir), _progress(cfg, env_steps)) if main else (None,) * 2
@@ -172,7 +170,7 @@ def train(cfg: C.Config) -> str:
                         tb.add_scalar(k, v, env_steps)
                 tb.add_scalar("env/fps", fps, env_steps)
             if chunk % cfg.train.checkpoint_every == 0 or chunk == total_chunks:
-                rundir.save(run_dir, runner, {"chunk": chunk, "env_steps": env_steps})
+                agents.save(run_dir, runner, {"chunk": chunk, "env_steps": env_steps})
                 last_good = env_steps
             if bar is not None:
                 bar.update(per_chunk)
