@@ -150,7 +150,10 @@ def parse_options(
     """
     argv = sys.argv[1:] if argv is None else list(argv)
     if any(a in HELP_WORDS for a in argv):
-        print(usage(cls, doc, rest, words))
+        try:
+            print(usage(cls, doc, rest, words), flush=True)
+        except BrokenPipeError:  # `--help | head`: the reader has all it wants
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         sys.exit(0)
     try:
         if rest and (e := _unknown_option(cls, argv)) is not None:
