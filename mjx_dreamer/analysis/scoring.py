@@ -24,12 +24,12 @@ from rliable import library as rly
 from rliable import metrics
 
 from mjx_dreamer.analysis import bootstrap as bs
-from mjx_dreamer.config import RANDOM_SEEDS
+from mjx_dreamer.config import RANDOM_SEEDS, SEED_LABELS
 
 METHODS = ("default", "hidden", "concat", "crssm")
 COMPARISONS = ("single_0", "single_1", "dual")
 REGIONS = ("I", "E", "I+E")
-SEED_ORDER = (0, 42, 1337, 13, 71, 1994, 1997, 908, 2102, 3)  # docs/method.md 10.7
+SEED_ORDER = SEED_LABELS  # docs/method.md 10.7
 TIE_TOL = 1e-9  # distances within this of the minimum count as an exact tie
 
 

@@ -23,9 +23,6 @@ class NonFiniteError(RuntimeError):
     """A NaN/Inf loss stopped the run (the last good checkpoint is kept)."""
 
 
-# The argv -> Config step imports no jax; it lives in cli (kept here for callers).
-
-
 def _reduce(metrics: dict) -> tuple[dict, dict]:
     """Chunk metrics (leaves [G, blocks]) -> (means over agents, per-agent lists)."""
     m = sharding.to_host(metrics)
