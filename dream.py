@@ -2,9 +2,9 @@
 
 The program is mjx_dreamer/cli/dream.py (also installed as ``mjx-dream``)."""
 
-from mjx_dreamer.cli.dream import main
+from mjx_dreamer.cli.dream import main, script
+
+__all__ = ["main"]
 
 if __name__ == "__main__":
-    from mjx_dreamer.cli.common import entry
-
-    entry(main)
+    script()

@@ -3,9 +3,9 @@ report (``python eval.py report ...``); ``--help`` lists the keys.
 
 The program is mjx_dreamer/cli/eval.py (also installed as ``mjx-eval``)."""
 
-from mjx_dreamer.cli.eval import main
+from mjx_dreamer.cli.eval import main, script
+
+__all__ = ["main"]
 
 if __name__ == "__main__":
-    from mjx_dreamer.cli.common import entry
-
-    entry(main)
+    script()

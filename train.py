@@ -2,9 +2,9 @@
 
 The program is mjx_dreamer/cli/train.py (also installed as ``mjx-train``)."""
 
-from mjx_dreamer.cli.train import main
+from mjx_dreamer.cli.train import main, script
+
+__all__ = ["main"]
 
 if __name__ == "__main__":
-    from mjx_dreamer.cli.common import entry
-
-    entry(main)
+    script()

@@ -110,3 +110,8 @@ def help_text() -> str:
 def main(argv: list[str] | None = None) -> int:
     """dream.py's exit status."""
     return common.main(argv, parse, run, help_text)
+
+
+def script() -> None:
+    """The installed ``mjx-dream`` command (and ``python dream.py``): main with the caching malloc."""
+    common.entry(main)

@@ -141,3 +141,8 @@ def main(argv: list[str] | None = None) -> int:
         print(__doc__.strip().split("\n\n")[1], file=sys.stderr)
         return common.BAD_INPUT
     return common.main(argv, parse, run, help_text)
+
+
+def script() -> None:
+    """The installed ``mjx-eval`` command (and ``python eval.py``): main with the caching malloc."""
+    common.entry(main)

@@ -399,3 +399,8 @@ def _run(parsed: tuple[StudyOptions, list[str]]) -> int:
 def main(argv: list[str] | None = None) -> int:
     """study.py's exit status."""
     return common.main(argv, parse, _run, lambda: common.usage(USAGE, StudyOptions))
+
+
+def script() -> None:
+    """The installed ``mjx-study`` command (and ``python study.py``): main with the caching malloc."""
+    common.entry(main)

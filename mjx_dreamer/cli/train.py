@@ -42,3 +42,8 @@ def run(cfg: C.Config) -> int:
 def main(argv: list[str] | None = None) -> int:
     """train.py's exit status."""
     return common.main(argv, rundir.resolve, run, help_text)
+
+
+def script() -> None:
+    """The installed ``mjx-train`` command (and ``python train.py``): main with the caching malloc."""
+    common.entry(main)
