@@ -1,6 +1,8 @@
 """Config parsing: presets before leaves, suggestions, coercion, round trip."""
 
 import dataclasses
+import glob
+import json
 import os
 import subprocess
 import sys
@@ -192,6 +194,12 @@ def _no_jax(script, *args):
         ("eval", ["report", ".", "reps=abc"], "reps='abc'"),
         ("dream", ["/nonexistent/run"], "is not a directory"),
         ("dream", [".", "columns=0"], "columns"),
+        ("train", ["run_dir=/proc/mjx-x", "model=debug"], "cannot be written"),
+        ("train", ["resume="], "names no run directory"),
+        ("study", ["out=/proc/mjx-x"], "out /proc/mjx-x cannot be written"),
+        ("study", ["run_dir=runs/x"], "is the block's to set"),
+        ("eval", ["report", ".", "out=/proc/mjx-x"], "cannot be written"),
+        ("eval", [".", "context=inferred", "infer_points=0"], "infer_points must be"),
     ],
 )
 def test_bad_input_exits_2_in_one_line_before_jax(script, args, needle):
@@ -205,12 +213,27 @@ def test_bad_input_exits_2_in_one_line_before_jax(script, args, needle):
 
 
 def test_help_exits_0_before_jax():
-    for script in ("train", "eval", "dream"):
+    for script in ("train", "eval", "dream", "study"):
         r = _no_jax(script, "--help")
         assert r.returncode == 0 and "exit status" in r.stdout, (script, r.stderr)
+    r = _no_jax("eval", "/nonexistent/run", "--help")  # help wherever it is asked
+    assert r.returncode == 0 and "infer_points" in r.stdout, r.stderr
     r = _no_jax("eval", "--help")
     for key in ("seed=0", "episodes=50", "reps=2000", "tie=first", "out=report"):
         assert key in r.stdout, key
+
+
+def test_help_into_a_closed_pipe_ends_quietly():
+    # As `train.py --help | head -1`, with the reader gone before the first write.
+    p = subprocess.Popen(
+        [sys.executable, os.path.join(ROOT, "train.py"), "--help"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    p.stdout.close()
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=60) == 0 and err == "", err
 
 
 def test_xla_log_is_quiet_unless_the_user_set_it(monkeypatch):
@@ -280,3 +303,75 @@ def test_help_explains_every_key_and_the_choices():
 def test_did_you_mean_is_one_helper():
     assert C.did_you_mean("crsm", config_help.MODES) == "; did you mean 'crssm'?"
     assert C.did_you_mean("zzz", config_help.MODES) == ""
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["steps=99999999999999999999999"], "train.steps must be >= 0 and <= 1e+09"),
+        (["seeds=99999999999999999999"], "seeds must be in [0, 4294967295]"),
+        (["train.train_ratio=0.0000001"], "gives no update"),
+        (["model=debug", "env.num_envs=100000000"], "the prefill needs 1600000000"),
+        (["steps=5", "steps=6"], "train.steps is given twice"),
+        ([f"run_dir={'x' * 5000}", "run_dir=y"], "run_dir is given twice ('xxx"),
+    ],
+)
+def test_values_that_would_run_away_are_refused(argv, needle):
+    with pytest.raises(C.ConfigError) as e:
+        C.parse(argv)
+    assert needle in str(e.value) and len(str(e.value)) < 300
+
+
+def test_a_run_config_file_is_checked_key_by_key():
+    base = C.to_dict(C.parse(["model=debug"]))
+    assert C.from_dict(json.loads(json.dumps(base))) == C.parse(["model=debug"])
+    cases = [
+        ({}, "the config has no 'env'"),
+        (base | {"seeds": "0"}, "seeds='0' is not a list"),
+        (base | {"env": base["env"] | {"num_envs": "4"}}, "env.num_envs='4' is not"),
+        (base | {"mode": "crsm"}, "mode='crsm' is not one of"),
+        (
+            base | {"model": base["model"] | {"detr": 3}},
+            "unknown config key 'model.detr'",
+        ),
+        (base | {"train": base["train"] | {"batch": 0}}, "train.batch must be > 0"),
+    ]
+    for d, needle in cases:
+        with pytest.raises(C.ConfigError, match=needle.replace("(", r"\(")):
+            C.from_dict(d)
+    # Every run config this repository ships still reads.
+    for path in glob.glob(
+        os.path.join(ROOT, "results", "**", "config.json"), recursive=True
+    ):
+        C.from_dict(json.load(open(path)))
+
+
+def _fake_run(tmp_path, env_steps: int):
+    """A run directory with config.json and a checkpoint whose metadata says env_steps."""
+    import numpy as np
+
+    from mjx_dreamer.run import checkpoint
+
+    d = tmp_path / "run"
+    d.mkdir()
+    (d / "config.json").write_text(C.dumps(C.parse(["model=debug", f"run_dir={d}"])))
+    meta = {"chunk": 3, "env_steps": env_steps}
+    checkpoint.save_checkpoint(str(d), {"x": np.zeros(2)}, meta)
+    return d
+
+
+def test_resume_is_refused_for_what_would_lose_or_mix_runs(tmp_path):
+    from mjx_dreamer.run import rundir
+
+    d = _fake_run(tmp_path, 3000)
+    for argv, needle in [
+        ([f"resume={d}", "steps=1000"], "steps=1000 is below the 3000 env steps"),
+        (["resume=", "steps=100"], "resume= names no run directory"),
+        ([f"resume={d}", f"resume={tmp_path}"], "resume is given twice"),
+        ([f"resume={d}", "model.deter=8"], "with resume= only"),
+    ]:
+        with pytest.raises(C.ConfigError, match=needle):
+            rundir.resolve(argv)
+    assert rundir.resolve([f"resume={d}", "steps=4000"]).train.steps == 4000
+    with pytest.raises(C.ConfigError, match="already holds a run"):
+        rundir.resolve(["model=debug", f"run_dir={d}"])

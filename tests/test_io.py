@@ -3,6 +3,7 @@ checksummed files refuse damaged bytes, checkpoints load by tree path."""
 
 import json
 import os
+import signal
 import stat
 from typing import NamedTuple
 
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 from flax import serialization
 
-from mjx_dreamer.run import checkpoint, files
+from mjx_dreamer.run import checkpoint, files, lock
 
 
 @pytest.fixture
@@ -148,3 +149,91 @@ def test_format_1_files_convert_and_newer_formats_are_refused(tmp_path):
     _write_payload(tmp_path / checkpoint.CHECKPOINT, v3)
     with pytest.raises(files.CheckpointError, match="has format 3; this version reads"):
         checkpoint.read_checkpoint(str(tmp_path))
+
+
+def _log(tmp_path, text: bytes):
+    path = tmp_path / "metrics.jsonl"
+    path.write_bytes(text)
+    return files.JsonlWriter(str(path)), path
+
+
+def test_resume_mends_a_torn_last_line_and_drops_rows_past_the_checkpoint(tmp_path):
+    rows = [{"env_steps": s, "x": "y" * 40} for s in (100, 200, 300)]
+    whole = b"".join(json.dumps(r, sort_keys=True).encode() + b"\n" for r in rows)
+    log, path = _log(tmp_path, whole + whole[:25])  # a line cut short by a crash
+    notes = log.resume_to("env_steps", 200)
+    assert [r["env_steps"] for r in files.read_jsonl(str(path))] == [100, 200]
+    assert len(notes) == 2 and "torn last line (25 bytes)" in notes[0]
+    assert "dropped 1 rows past the checkpoint" in notes[1]
+    assert log.resume_to("env_steps", 200) == []  # a whole log is left as it is
+    # A damaged line before the last was not left by an append: refused, file kept.
+    log, path = _log(tmp_path, whole[:30] + b"\n" + whole)
+    with pytest.raises(files.CheckpointError, match="line 1 is damaged"):
+        log.resume_to("env_steps", 300)
+    assert path.read_bytes() == whole[:30] + b"\n" + whole
+
+
+def test_a_line_is_one_write_and_the_fault_point_cuts_it(tmp_path, monkeypatch):
+    log, path = _log(tmp_path, b"")
+    log.write({"env_steps": 1})
+    kills = []
+
+    class Killed(BaseException):
+        pass
+
+    def kill(pid, sig):  # the process ends here: nothing after it runs
+        kills.append(sig)
+        raise Killed
+
+    monkeypatch.setattr(os, "kill", kill)
+    monkeypatch.setenv("MJX_DREAMER_FAULT", "metrics.jsonl:half#2")
+    log.write({"env_steps": 2, "loss": 0.5})  # its first pass: written whole
+    with pytest.raises(Killed):
+        log.write({"env_steps": 3, "loss": 0.25})  # the second: half, then SIGKILL
+    text = path.read_bytes()
+    assert kills == [signal.SIGKILL] and text.count(b"\n") == 2
+    assert not text.endswith(b"\n")
+    assert len(log.resume_to("env_steps", 3)) == 1
+    assert [r["env_steps"] for r in files.read_jsonl(str(path))] == [1, 2]
+
+
+def test_a_second_writer_is_refused_while_the_first_holds_the_lock(tmp_path):
+    d = tmp_path / "run"
+    with lock.locked(str(d)):
+        assert (d / lock.LOCK).read_text().strip() == str(os.getpid())
+        with pytest.raises(lock.Busy, match=rf"in use by process {os.getpid()}"):
+            with lock.locked(str(d)):
+                pass
+    with lock.locked(str(d)):  # released when the holder is done
+        pass
+    new = tmp_path / "new"
+    with pytest.raises(RuntimeError):  # a folder made for a run that failed goes
+        with lock.locked(str(new)):
+            raise RuntimeError("refused")
+    assert not new.exists()
+
+
+def test_output_folders_that_cannot_be_written_are_refused(tmp_path):
+    files.check_writable(str(tmp_path / "a" / "b"))  # creatable: nothing made
+    assert not (tmp_path / "a").exists() and os.listdir(tmp_path) == []
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(files.CheckpointError, match="is a file, not a folder"):
+        files.check_writable(str(tmp_path / "f"))
+    with pytest.raises(files.CheckpointError, match="is a file, not a folder"):
+        files.check_writable(str(tmp_path / "f" / "sub"))
+    with pytest.raises(files.CheckpointError, match="cannot be written"):
+        files.check_writable("/proc/mjx-dreamer-test")
+
+
+def test_a_damaged_header_is_refused_and_its_digest_printed_as_text(tmp_path):
+    path = tmp_path / checkpoint.CHECKPOINT
+    files.write_checked(str(path), serialization.msgpack_serialize({"a": 1}))
+    blob = path.read_bytes()
+    path.write_bytes(b"n" + blob[1:])  # the magic's first byte damaged
+    with pytest.raises(files.CheckpointError, match="neither the checksum header"):
+        files.verify_checked(str(path))
+    bad = blob[: len(files.MAGIC)] + b"\xff\xfe" + blob[len(files.MAGIC) + 2 :]
+    path.write_bytes(bad)
+    with pytest.raises(files.CheckpointError) as e:
+        files.verify_checked(str(path))
+    assert "\ufffd" not in str(e.value) and "vs ??" in str(e.value)

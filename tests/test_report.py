@@ -5,6 +5,7 @@ import gzip
 import json
 import os
 import shutil
+import warnings
 
 import numpy as np
 import pandas as pd
@@ -55,6 +56,13 @@ def _dump(f, *args, **kw):
 EXPERT_SEEDS = (0, 42, 1337, 13, 71)
 
 
+def _random_mean(context, seed) -> float:
+    """The random policy's mean return at a context: the same in every file, as
+    evaluation writes it (a seed outside the baseline's returns 100)."""
+    del context
+    return 20.0 if seed in EXPERT_SEEDS else 100.0
+
+
 def write_runs(
     root,
     envs=("cartpole",),
@@ -81,7 +89,6 @@ def write_runs(
                                 mean = q * _value(env, c) + rng.normal(0, 5)
                                 _dump(f, env, o, m, s, seed, c, i, mean)
                             # random rows of a non-expert seed must not be used
-                            rnd = 20.0 if seed in EXPERT_SEEDS else 100.0
                             for c in uniq:
                                 _dump(
                                     f,
@@ -92,7 +99,7 @@ def write_runs(
                                     seed,
                                     c,
                                     -1,
-                                    rnd,
+                                    _random_mean(c, seed),
                                     "random",
                                 )
         if not experts:
@@ -103,7 +110,7 @@ def write_runs(
                 for seed in EXPERT_SEEDS:
                     mean = _value(env, c) + rng.normal(0, 5)
                     _dump(f, env, "features", "hidden", "specific", seed, c, -1, mean)
-                    rnd = 20.0 + rng.normal(0, 2)
+                    rnd = _random_mean(c, seed)
                     _dump(
                         f,
                         env,
@@ -410,6 +417,18 @@ def test_expert_at_or_below_random_is_flagged(tmp_path, capsys):
     res = json.loads((out / "scores.json").read_text())
     assert res["experts"]["cartpole"]["at_or_below_random"] == [[9.8, 0.1]]
     assert "at or below random" in (out / "table.md").read_text()
+    # An expert equal to random: scores inf, printed n/a, and numpy stays quiet.
+    for r in rows:
+        if r["setting"] == "specific" and r["context"] == [9.8, 0.1]:
+            r["mean"] = 20.0
+    ex.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        assert report_cli.main([str(runs), f"out={out}", "reps=20"]) == 0
+    err = capsys.readouterr().err
+    assert "RuntimeWarning" not in err and len(err.strip().splitlines()) == 1, err
+    table = (out / "table.md").read_text()
+    assert "inf" not in table and "nan" not in table
 
 
 def test_plots_label_the_shading_title_the_aggregate_and_keep_legends_off_data(
@@ -491,3 +510,33 @@ def test_walker_cells_are_compared_with_the_paper_at_the_same_budget():
     cart = ("cartpole", "features", "dual", "crssm", "E")
     assert short[cart] == long[cart] == 0.997
     assert report.paper_reference({cart[:4]: runs([50_276])})[0] is report.PAPER
+
+
+def test_random_baseline_is_the_same_whichever_runs_come_with_it(tmp_path):
+    # A: random rows of 3 episodes; B: of 1 episode (another evaluation). A's cells do
+    # not move when B comes along: the baseline is the rows of the most episodes.
+    runs = tmp_path / "runs"
+    write_runs(str(runs), obs=("features",), seeds=(0, 42), methods=("crssm",))
+    alone = report.build_report(
+        [str(runs)], str(tmp_path / "a"), reps=20, spaces=SPACES
+    )
+    fewer = tmp_path / "b"
+    fewer.mkdir()
+    with open(fewer / "eval.jsonl", "w") as f:
+        for c in dict.fromkeys(SPACES["cartpole"].experts):
+            for seed in EXPERT_SEEDS:
+                row = _row("cartpole", "features", "random", "random", seed, c, -1, 5.0)
+                f.write(json.dumps(row | {"policy": "random", "returns": [5.0]}) + "\n")
+    both = report.build_report(
+        [str(runs), str(fewer)], str(tmp_path / "ab"), reps=20, spaces=SPACES
+    )
+    assert [c["iqm"] for c in both["cells"]] == [c["iqm"] for c in alone["cells"]]
+    assert any("random rows of < 3 episodes" in n for n in both["notes"])
+    # Two files whose random rows of the same episode count differ: no one baseline.
+    other = tmp_path / "c"
+    other.mkdir()
+    _random_file(other / "eval.jsonl", "cartpole", (30.0,))
+    with pytest.raises(report.ReportError, match="random baselines of .* differ"):
+        report.build_report(
+            [str(runs), str(other)], str(tmp_path / "ac"), reps=20, spaces=SPACES
+        )

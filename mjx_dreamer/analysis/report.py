@@ -154,7 +154,9 @@ def _js(x):
 def _ci(v: dict | None, key: str = "iqm", lo: str = "lo", hi: str = "hi", star=False):
     """'point [lo, hi] {seed_lo, seed_hi}' with 3 decimals (n/a when missing); the
     seed-level part where v has the matching keys (lo "x_lo" -> "x_seed_lo")."""
-    if v is None:
+    if v is None or not all(
+        np.isfinite(v[k]) for k in (key, lo, hi) if isinstance(v.get(k), float)
+    ):
         return "n/a"
     text = f"{v[key]:.3f}{'*' if star else ''} [{v[lo]:.3f}, {v[hi]:.3f}]"
     s_lo, s_hi = lo[:-2] + "seed_lo", hi[:-2] + "seed_hi"
@@ -191,7 +193,7 @@ def _experts(
             )
         ex = feat or ex
     # The random policy ignores observations: every random row of the env counts.
-    rnd = [r for r in mine if r.get("policy") == "random"]
+    rnd = _random_set([r for r in mine if r.get("policy") == "random"], env, notes)
     seeds = sc.random_seeds(rnd)
     _drop(
         notes,
@@ -222,6 +224,36 @@ def _experts(
         )
         notes.append(msg)  # main() prints these on stderr too
     return keys, er, rr
+
+
+def _random_set(rnd: list[dict], env: str, notes: list[str]) -> list[dict]:
+    """The random rows one env's baseline comes from, the same whichever runs are given
+    with them: the rows of the most episodes (others left out, with a note); files whose
+    rows of that count differ at one (context, seed) are refused (their evaluations
+    differ, so no one baseline fits both)."""
+    if not rnd:
+        return rnd
+    count = lambda r: len(r.get("returns") or [r["mean"]])
+    top = max(map(count, rnd))
+    _drop(
+        notes, [r for r in rnd if count(r) != top], f"random rows of < {top} episodes"
+    )
+    keep = [r for r in rnd if count(r) == top]
+    per_key: dict[tuple, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    for r in keep:
+        k = (tuple(sc.snap(r["context"]).tolist()), r["seed"])
+        per_key[k][r.get("_file", "?")].append(tuple(r.get("returns") or [r["mean"]]))
+    for (ctx, seed), by_file in per_key.items():
+        sets = {f: sorted(v) for f, v in by_file.items()}
+        first, *others = sets
+        for f in others:
+            if sets[f] != sets[first]:
+                raise ReportError(
+                    f"{env}: the random baselines of {first} and {f} differ at context "
+                    f"{_t(ctx)}, seed {seed} (the runs were evaluated differently): "
+                    "report them apart, or evaluate them again alike"
+                )
+    return keep
 
 
 def _drop(notes: list[str], rows: list[dict], why: str) -> None:
@@ -320,7 +352,11 @@ def build_report(
     meta["ci"] = "stratified bootstrap 95% percentile interval (rliable)"
     meta["seed_ci"] = "seed-level bootstrap 95% percentile interval (whole agents)"
     out = dict(meta=meta, notes=notes, experts=experts)
-    out |= sc.summarize(comps, reps, seed, drop_seed_index)
+    # Scores of an expert at or below random are non-finite (flagged in the notes);
+    # their cells print n/a instead of numpy's warnings and inf [nan, nan].
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        out |= sc.summarize(comps, reps, seed, drop_seed_index)
     for ex in experts.values():
         bad = ex["expert"] <= ex["random"]
         ex["at_or_below_random"] = [

@@ -178,9 +178,10 @@ def normalize(
     """Per-seed mean returns [S, K] -> unclipped expert-normalised scores [S, K]."""
     idx, _ = nearest_expert(contexts, keys, tie)
     rr = np.asarray(random_return, np.float64)[idx]
-    return (np.asarray(returns, np.float64) - rr) / (
-        np.asarray(expert_return)[idx] - rr
-    )
+    with np.errstate(divide="ignore", invalid="ignore"):  # expert == random: inf
+        return (np.asarray(returns, np.float64) - rr) / (
+            np.asarray(expert_return)[idx] - rr
+        )
 
 
 @dataclasses.dataclass

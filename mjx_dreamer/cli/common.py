@@ -17,12 +17,15 @@ from mjx_dreamer.config import options
 from mjx_dreamer.run import files
 
 OK, FAILED, BAD_INPUT = 0, 1, 2
+STOPPED = 143  # 128 + SIGTERM: a training run stopped by SIGTERM or SIGINT
 HELP_WORDS = ("-h", "--help", "help")
 EXIT_TEXT = (
     "exit status: 0 done (and for --help); 2 bad input, refused before anything "
     "runs or is written (an unknown key, a value out of range, a missing or damaged "
-    "run directory or checkpoint); 1 the run started and failed (e.g. a non-finite "
-    "loss)."
+    "run directory or checkpoint, an output folder that cannot be written, a run "
+    "directory another process is using); 1 the run started and failed (e.g. a "
+    "non-finite loss); 143 training stopped by SIGTERM or SIGINT (the message says "
+    "where and how to resume)."
 )
 LOG_TEXT = (
     "XLA's C++ log is hidden (TF_CPP_MIN_LOG_LEVEL=3 unless set); its 'Very slow "

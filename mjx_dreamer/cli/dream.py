@@ -77,6 +77,7 @@ def parse(argv: list[str]) -> tuple[list[str], DreamOptions]:
             )
         if os.path.exists(path := checkpoint.acting_file(d)):  # else load_run says why
             files.verify_checked(path)
+        files.check_writable(o.out or os.path.join(d, "dreams"), "out")
     return dirs, o
 
 

@@ -67,6 +67,7 @@ def parse(argv: list[str]) -> tuple[list[str], EvalOptions]:
         raise options.ConfigError(f"{infer_keys[0]} needs context=inferred")
     for d in dirs:
         rundir.read_config(d, need_checkpoint=True)
+        files.check_writable(d, "run directory")
         if opts.context == "inferred":
             try:
                 rundir.check_inferable(d)

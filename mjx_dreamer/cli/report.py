@@ -18,6 +18,7 @@ from typing import Literal
 from mjx_dreamer.cli import common
 from mjx_dreamer.config import options
 from mjx_dreamer.config.options import POS, opt
+from mjx_dreamer.run import files
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,6 +54,7 @@ def parse(argv: list[str]) -> tuple[list[str], ReportOptions]:
         raise options.ConfigError(
             "give eval.jsonl files or run directories (see --help)"
         )
+    files.check_writable(got.options.out, "out")
     return got.words, got.options
 
 

@@ -22,6 +22,7 @@ from mjx_dreamer import config as C
 from mjx_dreamer.cli import common
 from mjx_dreamer.config import options
 from mjx_dreamer.config.options import POS, between, opt
+from mjx_dreamer.run import files
 
 SETTINGS = "single_0,single_1,dual"
 
@@ -140,6 +141,9 @@ def parse(argv: list[str]) -> tuple[StudyOptions, list[str]]:
         )
     for p in _selected(opts):  # every program's config parses
         C.parse(program_args(opts, p, got.rest))
+    files.check_writable(opts.out, "out")
+    if opts.keep:
+        files.check_writable(opts.keep, "keep")
     return opts, got.rest
 
 
@@ -199,7 +203,16 @@ def convergence(run_dir: str, target: float | None) -> list[dict]:
 
 
 def run(opts: StudyOptions, overrides: list[str]) -> dict:
-    """Train, evaluate (writing eval.jsonl per program) and report one block."""
+    """Train, evaluate (writing eval.jsonl per program) and report one block, holding
+    the out folder's lock (run/lock.py)."""
+    from mjx_dreamer.loop import sharding
+    from mjx_dreamer.run import lock
+
+    with lock.locked(opts.out, "study", enabled=sharding.is_main()):
+        return _run_block(opts, overrides)
+
+
+def _run_block(opts: StudyOptions, overrides: list[str]) -> dict:
     from mjx_dreamer.run import checkpoint, evaluation, rundir, trainer
 
     out, b = opts.out, BLOCKS[opts.block]

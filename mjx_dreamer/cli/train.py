@@ -25,6 +25,9 @@ def run(cfg: C.Config) -> int:
         raise common.Refused(e) from None
     except trainer.NonFiniteError as e:
         raise common.Failed(e) from None
+    except trainer.Stopped as e:  # SIGTERM / SIGINT: where it stopped, how to resume
+        common.error(e)
+        return common.STOPPED
     common.say(f"done: {run_dir}")
     if cfg.evaluate:
         try:

@@ -33,6 +33,8 @@ from mjx_dreamer.config.options import (
 from mjx_dreamer.config.presets import MODEL_TRAIN, PRESETS
 
 ENV_BUDGET = {"cartpole": 50_000, "walker": 500_000}
+MAX_STEPS = 10**9  # env steps per agent: 2000 times the paper's longest budget
+MAX_SEED = 2**32 - 1  # a seed label is a uint32 PRNG key
 SEED_LABELS = (0, 42, 1337, 13, 71, 1994, 1997, 908, 2102, 3)
 SEED_SET_STRIDE = 10_000  # seed set k >= 1: labels k * 10000 + 0..9 (none in set 0)
 # Seeds of the experts and of the random baseline, whatever seeds a run has.
@@ -176,7 +178,7 @@ class TrainConfig:
     steps: int = opt(
         0,
         "env steps per agent over all its envs, prefill included; 0 = the paper's budget (50k CartPole, 500k Walker)",
-        at_least(0, ">= 0 (0 = the paper's budget)"),
+        between(0, MAX_STEPS, f">= 0 and <= {MAX_STEPS:.0e} (0 = the paper's budget)"),
     )
     batch: int = opt(16, "replay windows per update (B)", POS)
     length: int = opt(64, "steps per replay window (T)", POS)
@@ -218,7 +220,11 @@ class Config:
     run_dir: str = opt(
         "", "run directory; empty = runs/<env>-<obs>-<mode>-<settings>-s<seeds>-<time>"
     )
-    resume: str = opt("", "continue the run in this directory (only steps may grow)")
+    resume: str = opt(
+        "",
+        "continue the run in this directory (steps may grow; progress, "
+        "train.checkpoint_every and evaluate may change)",
+    )
     progress: bool = opt(True, "progress bar on stderr")
     evaluate: bool = opt(
         False, "after training, evaluate on the 84-context grid (50 episodes)"
@@ -330,7 +336,13 @@ def parse(argv: list[str], base: Config | None = None) -> Config:
                 f"argument {short(arg)!r} is not of the form key=value (see --help)"
             )
         key, raw = arg.split("=", 1)
-        pairs.append((ALIASES.get(key, key), raw))
+        key = ALIASES.get(key, key)
+        first = next((r for k, r in pairs if k == key), None)
+        if first is not None and first != raw:
+            raise ConfigError(
+                f"{key} is given twice ({short(first)!r} and {short(raw)!r})"
+            )
+        pairs.append((key, raw))
     presets = {k: v for k, v in pairs if k in PRESETS}
     if (
         "model" in presets
@@ -439,6 +451,15 @@ def validate(cfg: Config) -> Config:
             )
     for key, f in leaf_fields().items():
         check(key, _get(cfg, key), f)
+    bad = [v for v in cfg.seeds if not 0 <= v <= MAX_SEED]
+    if bad:
+        raise ConfigError(f"seeds must be in [0, {MAX_SEED}] (uint32), got {bad[0]}")
+    if cfg.ratio == 0:
+        raise ConfigError(
+            f"train.train_ratio={cfg.train.train_ratio} gives no update: with "
+            f"B x T = {cfg.train.batch} x {cfg.train.length} and {cfg.env.num_envs} "
+            "envs it rounds to 0 updates per 1000 env iterations"
+        )
     m = cfg.model
     if m.actor_max_std < m.actor_min_std:
         raise ConfigError(
@@ -458,7 +479,12 @@ def validate(cfg: Config) -> Config:
         )
     _check_context(cfg)
     if cfg.prefill_iters * cfg.env.num_envs > cfg.capacity:
-        raise ConfigError("train.replay_capacity is smaller than the prefill")
+        raise ConfigError(
+            f"the prefill needs {cfg.prefill_iters * cfg.env.num_envs} replay rows per "
+            f"agent (train.prefill={cfg.train.prefill} windows of train.length="
+            f"{cfg.train.length} over env.num_envs={cfg.env.num_envs} envs), more than "
+            f"train.replay_capacity={cfg.capacity} holds"
+        )
     return cfg
 
 
@@ -466,23 +492,68 @@ def to_dict(cfg: Config) -> dict:
     return dataclasses.asdict(cfg)
 
 
-def from_dict(d: dict) -> Config:
-    """Rebuild a Config from ``to_dict`` output (e.g. a run's config.json)."""
+# The keys every config.json has (a file without them is not a run's config).
+REQUIRED = ("env", "model", "train", "mode", "setting", "seeds")
 
-    def build(cls, data):
+
+def _typed(key: str, v, tp):
+    """A config.json value checked against its annotation (ConfigError if it is not)."""
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        if v not in typing.get_args(tp):
+            raise ConfigError(
+                f"{key}={short(repr(v))} is not one of {list(typing.get_args(tp))}"
+            )
+        return v
+    if origin is tuple:
+        (elem, *_) = typing.get_args(tp)
+        if not isinstance(v, (list, tuple)):
+            raise ConfigError(f"{key}={v!r} is not a list")
+        return tuple(_typed(key, x, elem) for x in v)
+    if tp is bool:
+        ok = isinstance(v, bool)
+    elif tp is int:
+        ok = isinstance(v, int) and not isinstance(v, bool)
+    elif tp is float:
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool)
+        v = float(v) if ok else v
+    elif tp is str:
+        ok = isinstance(v, str)
+    else:
+        ok = True
+    if not ok:
+        name = getattr(tp, "__name__", str(tp))
+        raise ConfigError(f"{key}={short(repr(v))} is not a valid {name}")
+    return v
+
+
+def from_dict(d: dict) -> Config:
+    """Rebuild a validated Config from ``to_dict`` output (a run's config.json):
+    ConfigError (one line) for a missing group, an unknown key or a wrongly typed value.
+    Keys a file lacks take their defaults."""
+    if not isinstance(d, dict):
+        raise ConfigError(f"the config is a {type(d).__name__}, not a mapping")
+    missing = [k for k in REQUIRED if k not in d]
+    if missing:
+        raise ConfigError(f"the config has no {missing[0]!r} (not a run's config)")
+
+    def build(cls, data, prefix):
+        if not isinstance(data, dict):
+            raise ConfigError(f"{prefix.rstrip('.')} is not a mapping")
+        hints = _hints(cls)
+        unknown = [k for k in data if k not in hints]
+        if unknown:
+            raise ConfigError(f"unknown config key {prefix + unknown[0]!r}")
         kwargs = {}
-        for name, tp in _hints(cls).items():
+        for name, tp in hints.items():
             if name not in data:
                 continue
             v = data[name]
-            if _is_dc(tp):
-                v = build(tp, v)
-            elif typing.get_origin(tp) is tuple:
-                v = tuple(v)
-            kwargs[name] = v
+            key = prefix + name
+            kwargs[name] = build(tp, v, key + ".") if _is_dc(tp) else _typed(key, v, tp)
         return cls(**kwargs)
 
-    return build(Config, d)
+    return validate(build(Config, d, ""))
 
 
 def dumps(cfg: Config) -> str:

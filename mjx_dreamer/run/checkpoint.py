@@ -62,6 +62,31 @@ def read_checkpoint(run_dir: str, name: str = CHECKPOINT) -> Stored:
     return Stored(path, meta, leaves, version)
 
 
+def read_meta(path: str) -> dict:
+    """A checkpoint file's metadata ({"chunk", "env_steps", ...}) without reading its
+    arrays: the payload's map is streamed up to its "meta" entry (no jax)."""
+    import msgpack
+
+    from mjx_dreamer.run.files import HEADER, MAGIC
+
+    with open(path, "rb") as f:
+        if f.read(len(MAGIC)) == MAGIC:
+            f.seek(HEADER)
+        else:
+            f.seek(0)
+        try:
+            unpacker = msgpack.Unpacker(f, raw=False, max_buffer_size=1 << 31)
+            for _ in range(unpacker.read_map_header()):
+                if unpacker.unpack() == "meta":
+                    return json.loads(unpacker.unpack())
+                unpacker.skip()
+        except Exception as e:  # msgpack raises many types on damaged data
+            raise CheckpointError(
+                f"corrupt checkpoint {path}: {type(e).__name__}"
+            ) from None
+    raise CheckpointError(f"corrupt checkpoint {path}: no metadata")
+
+
 def save_checkpoint(run_dir: str, tree: Any, meta: dict, name: str = CHECKPOINT) -> str:
     """Save a pytree (e.g. the batched Runner) and its metadata atomically as `name`, checksummed.
 

@@ -15,7 +15,7 @@ from mjx_dreamer.agent.context import method
 from mjx_dreamer.config import RANDOM_SEEDS
 from mjx_dreamer.loop import sharding
 from mjx_dreamer.loop.evaluate import make_evaluate
-from mjx_dreamer.run import files
+from mjx_dreamer.run import files, lock
 from mjx_dreamer.run.agents import load_run
 
 EVAL_FILE = "eval.jsonl"
@@ -80,7 +80,15 @@ def evaluate_run(
     random_baseline: bool = True,
     seed: int = 0,
 ) -> dict:
-    """Evaluate every agent of a run on the 84-context grid (experts: their own context)."""
+    """Evaluate every agent of a run on the 84-context grid (experts: their own context),
+    holding the run directory's lock."""
+    with lock.locked(run_dir, "evaluation", enabled=sharding.is_main()):
+        return _evaluate_run(run_dir, episodes, deterministic, random_baseline, seed)
+
+
+def _evaluate_run(
+    run_dir: str, episodes: int, deterministic: bool, random_baseline: bool, seed: int
+) -> dict:
     run = load_run(run_dir)
     cfg, env, specs, meta = run.cfg, run.env, run.specs, run.meta
     space = env.contexts
@@ -128,9 +136,11 @@ def evaluate_run(
 def _random_rows(run, episodes, seed, grid_index):
     """Uniform-random policy at the 20 expert contexts for config.RANDOM_SEEDS.
 
-    The same seeds, contexts and single device whatever the run's agents, obs or device
-    count, so every run's file holds the same random rows (the report pools them).
+    The same seeds, contexts, key and single device whatever the run's agents, obs,
+    device count or evaluation seed, so every run evaluated with the same episodes=
+    holds the same random rows (the report pools them).
     """
+    del seed  # the agents' episodes follow seed=; the baseline does not
     experts = list(
         dict.fromkeys(tuple(map(float, c)) for c in run.env.contexts.experts)
     )
@@ -140,7 +150,7 @@ def _random_rows(run, episodes, seed, grid_index):
     one = sharding.to_host(jax.tree.map(lambda x: x[:1], run.params))
     first = jax.tree.map(lambda x: np.repeat(x, len(seeds), 0), one)
     keys = np.stack(
-        [np.asarray(jax.random.fold_in(jax.random.PRNGKey(seed), s)) for s in seeds]
+        [np.asarray(jax.random.fold_in(jax.random.PRNGKey(0), s)) for s in seeds]
     )
     evaluate = _program(run, episodes, False, True, None)
     ctx = np.broadcast_to(contexts, (len(seeds), *contexts.shape))

@@ -18,7 +18,7 @@ import numpy as np
 
 from mjx_dreamer.loop import infer, sharding
 from mjx_dreamer.loop.evaluate import make_evaluate
-from mjx_dreamer.run import files, rundir
+from mjx_dreamer.run import files, lock, rundir
 from mjx_dreamer.run.agents import load_run
 from mjx_dreamer.run.evaluation import _rows, grid_indexer
 
@@ -68,7 +68,13 @@ def evaluate_inferred(
     seed: int = 0,
     spec: infer.InferSpec | None = None,
 ) -> dict:
-    """Evaluate every agent of a run on the 84-context grid with the context inferred."""
+    """Evaluate every agent of a run on the 84-context grid with the context inferred,
+    holding the run directory's lock."""
+    with lock.locked(run_dir, "evaluation", enabled=sharding.is_main()):
+        return _evaluate_inferred(run_dir, episodes, deterministic, seed, spec)
+
+
+def _evaluate_inferred(run_dir, episodes, deterministic, seed, spec) -> dict:
     spec = infer.check_spec(spec or infer.InferSpec())
     rundir.check_inferable(run_dir)
     run = load_run(run_dir)

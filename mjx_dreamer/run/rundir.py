@@ -15,7 +15,7 @@ from envs.contexts import VARIED
 from mjx_dreamer import config as C
 from mjx_dreamer.agent.context import READS_CONTEXT
 from mjx_dreamer.run import files
-from mjx_dreamer.run.checkpoint import CHECKPOINT
+from mjx_dreamer.run.checkpoint import CHECKPOINT, read_meta
 
 CONFIG = "config.json"
 # The keys train.py resume=<dir> may change; everything else is the run's.
@@ -33,7 +33,7 @@ def read_config(run_dir: str, need_checkpoint: bool = False) -> C.Config:
     try:
         with open(path) as f:
             cfg = C.from_dict(json.load(f))
-    except (json.JSONDecodeError, TypeError, AttributeError) as e:
+    except (json.JSONDecodeError, C.ConfigError, TypeError, AttributeError) as e:
         raise files.CheckpointError(f"corrupt {CONFIG} in {run_dir}: {e}") from None
     if need_checkpoint and not os.path.isfile(os.path.join(run_dir, CHECKPOINT)):
         raise files.CheckpointError(
@@ -53,9 +53,15 @@ def default_run_dir(cfg: C.Config) -> str:
 
 
 def resolve(argv: list[str]) -> C.Config:
-    """train.py's argv -> Config; resume=<dir> starts from that run's config.json."""
-    resume = next((a.split("=", 1)[1] for a in argv if a.startswith("resume=")), "")
-    if not resume:
+    """train.py's argv -> Config, every check that needs no jax done: resume=<dir>
+    starts from that run's config.json and verified checkpoint, a new run's run_dir
+    must be writable and hold no run."""
+    given = [a.split("=", 1)[1] for a in argv if a.startswith("resume=")]
+    if len(set(given)) > 1:
+        raise C.ConfigError(f"resume is given twice ({given[0]!r} and {given[1]!r})")
+    if given and not given[0]:
+        raise C.ConfigError("resume= names no run directory (an unset variable?)")
+    if not given:
         cfg = C.parse(argv)
         run_dir = cfg.run_dir or default_run_dir(cfg)
         if os.path.exists(os.path.join(run_dir, CHECKPOINT)):
@@ -64,7 +70,9 @@ def resolve(argv: list[str]) -> C.Config:
                 f"run_dir={run_dir} already holds a run: pass resume={run_dir} to "
                 "continue it, or choose another run_dir"
             )
+        files.check_writable(run_dir, "run_dir")
         return dataclasses.replace(cfg, run_dir=run_dir)
+    resume = given[0]
     try:
         base = read_config(resume, need_checkpoint=True)
     except files.CheckpointError as e:
@@ -76,6 +84,15 @@ def resolve(argv: list[str]) -> C.Config:
                 f"with resume= only {', '.join(RESUME_KEYS)} may change, not {a!r}"
             )
     cfg = C.parse(rest, base=base)
+    path = os.path.join(resume, CHECKPOINT)
+    files.verify_checked(path)  # a damaged checkpoint is refused before jax starts
+    done = read_meta(path).get("env_steps", 0)
+    if done > cfg.total_steps:
+        raise C.ConfigError(
+            f"steps={cfg.total_steps} is below the {done} env steps {resume} has "
+            "trained: resume only continues a run"
+        )
+    files.check_writable(resume, "run directory")
     return dataclasses.replace(cfg, run_dir=resume, resume=resume)
 
 

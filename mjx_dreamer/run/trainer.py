@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import sys
+import threading
 import time
 
 import jax
@@ -13,7 +16,7 @@ from mjx_dreamer import config as C
 from mjx_dreamer.config import iters_per_chunk, num_chunks
 from mjx_dreamer.loop import sharding
 from mjx_dreamer.loop.train_loop import TERM_SUM, make_program
-from mjx_dreamer.run import agents, checkpoint, files, rundir
+from mjx_dreamer.run import agents, checkpoint, files, lock, rundir
 from mjx_dreamer.run.agents import training_pools
 
 EP_KEYS = ("episodes", "return_sum", "length_sum")
@@ -21,6 +24,28 @@ EP_KEYS = ("episodes", "return_sum", "length_sum")
 
 class NonFiniteError(RuntimeError):
     """A NaN/Inf loss stopped the run (the last good checkpoint is kept)."""
+
+
+class Stopped(RuntimeError):
+    """SIGTERM or SIGINT stopped the run between chunks' writes (one-line message)."""
+
+
+@contextlib.contextmanager
+def _stop_on_signals():
+    """SIGTERM / SIGINT raise Stopped in the training loop (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum, frame):
+        raise Stopped(signal.Signals(signum).name)
+
+    old = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 def _reduce(metrics: dict) -> tuple[dict, dict]:
@@ -91,8 +116,14 @@ def _progress(cfg: C.Config, start: int):
 
 
 def train(cfg: C.Config) -> str:
-    """Train every agent of cfg to cfg.total_steps env steps; returns the run dir."""
+    """Train every agent of cfg to cfg.total_steps env steps, holding the run
+    directory's lock; returns the run dir."""
     run_dir = cfg.run_dir or rundir.default_run_dir(cfg)
+    with lock.locked(run_dir, "training run", enabled=sharding.is_main()):
+        return _train(cfg, run_dir)
+
+
+def _train(cfg: C.Config, run_dir: str) -> str:
     if not cfg.resume and os.path.exists(os.path.join(run_dir, checkpoint.CHECKPOINT)):
         # A fresh run would append to its metrics and replace its checkpoint.
         raise C.ConfigError(
@@ -104,22 +135,32 @@ def train(cfg: C.Config) -> str:
     env = agents.make_env(cfg)
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
+    main = sharding.is_main()  # with several processes only process 0 writes
+    log = files.JsonlWriter(os.path.join(run_dir, "metrics.jsonl"), enabled=main)
     if cfg.resume:
         template = jax.eval_shape(program.init, keys, pools)
         runner, meta = checkpoint.load_runner(run_dir, template, stored)
         stored = None  # the runner holds the arrays now
-    main = sharding.is_main()  # with several processes only process 0 writes
+        if meta["env_steps"] > cfg.total_steps:
+            raise C.ConfigError(
+                f"steps={cfg.total_steps} is below the {meta['env_steps']} env steps "
+                f"{run_dir} has trained: resume only continues a run"
+            )
+        # The log is cut back to the checkpoint (a torn last line mended) before
+        # config.json changes: a log it cannot mend leaves the run as it was.
+        for note in log.resume_to("env_steps", meta["env_steps"]):
+            print(f"note: {note}", file=sys.stderr)
     sharding.sync("run_dir checked")  # before process 0 writes into it
     if main:  # only now: refused input (and a failed resume) leave the dir as it was
         os.makedirs(run_dir, exist_ok=True)
+        if not cfg.resume:  # a fresh run in a dir without a checkpoint starts clean:
+            _clear_unsaved(run_dir)  # what a run killed before its first one left
         files.atomic_write(os.path.join(run_dir, "config.json"), C.dumps(cfg).encode())
-    log = files.JsonlWriter(os.path.join(run_dir, "metrics.jsonl"), enabled=main)
     n, per_chunk = cfg.env.num_envs, iters_per_chunk(cfg) * cfg.env.num_envs
     total_chunks = num_chunks(cfg)
 
     if cfg.resume:
         chunk, env_steps = meta["chunk"], meta["env_steps"]
-        log.truncate_after("env_steps", env_steps)
     else:
         runner = program.init(keys, pools)
         t0 = time.time()
@@ -142,47 +183,69 @@ def train(cfg: C.Config) -> str:
         (_tensorboard(run_dir), _progress(cfg, env_steps)) if main else (None,) * 2
     )
     try:
-        while chunk < total_chunks:
-            t0 = time.time()
-            runner, metrics = program.train_chunk(runner)
-            means, lists = _reduce(metrics)
-            dt = time.time() - t0
-            chunk, env_steps = chunk + 1, env_steps + per_chunk
-            _check_finite(lists, chunk, env_steps, last_good)
-            fps = per_chunk * keys.shape[0] / dt
-            log.write(
-                {
-                    "chunk": chunk,
-                    "phase": "train",
-                    "env_steps": env_steps,
-                    "time": dt,
-                    "fps": fps,
-                    **means,
-                    "per_agent": lists,
-                }
-            )
-            if tb is not None:
-                for k, v in means.items():
-                    if v is not None:
-                        tb.add_scalar(k, v, env_steps)
-                tb.add_scalar("env/fps", fps, env_steps)
-            if chunk % cfg.train.checkpoint_every == 0 or chunk == total_chunks:
-                agents.save(run_dir, runner, {"chunk": chunk, "env_steps": env_steps})
-                last_good = env_steps
-            if bar is not None:
-                bar.update(per_chunk)
-                bar.set_postfix(
-                    fps=f"{fps:.0f}",
-                    ret=_fmt(means.get("env/return")),
-                    wm=_fmt(means.get("wm/loss")),
-                    actor=_fmt(means.get("actor/loss")),
+        with _stop_on_signals():
+            while chunk < total_chunks:
+                t0 = time.time()
+                runner, metrics = program.train_chunk(runner)
+                means, lists = _reduce(metrics)
+                dt = time.time() - t0
+                chunk, env_steps = chunk + 1, env_steps + per_chunk
+                _check_finite(lists, chunk, env_steps, last_good)
+                fps = per_chunk * keys.shape[0] / dt
+                log.write(
+                    {
+                        "chunk": chunk,
+                        "phase": "train",
+                        "env_steps": env_steps,
+                        "time": dt,
+                        "fps": fps,
+                        **means,
+                        "per_agent": lists,
+                    }
                 )
+                if tb is not None:
+                    for k, v in means.items():
+                        if v is not None:
+                            tb.add_scalar(k, v, env_steps)
+                    tb.add_scalar("env/fps", fps, env_steps)
+                    files.fault("tb:written")
+                if chunk % cfg.train.checkpoint_every == 0 or chunk == total_chunks:
+                    agents.save(
+                        run_dir, runner, {"chunk": chunk, "env_steps": env_steps}
+                    )
+                    last_good = env_steps
+                if bar is not None:
+                    bar.update(per_chunk)
+                    bar.set_postfix(
+                        fps=f"{fps:.0f}",
+                        ret=_fmt(means.get("env/return")),
+                        wm=_fmt(means.get("wm/loss")),
+                        actor=_fmt(means.get("actor/loss")),
+                    )
+    except Stopped as e:
+        raise Stopped(
+            f"stopped by {e} at env step {env_steps}; the last checkpoint is at env "
+            f"step {last_good}: python train.py resume={run_dir} continues the run"
+        ) from None
     finally:
         if bar is not None:
             bar.close()
         if tb is not None:
             tb.close()
     return run_dir
+
+
+def _clear_unsaved(run_dir: str) -> None:
+    """Remove the metrics and tensorboard logs of a run that wrote no checkpoint."""
+    import shutil
+
+    log = os.path.join(run_dir, "metrics.jsonl")
+    if os.path.exists(log):
+        os.remove(log)
+        print(
+            f"note: {log}: removed the log of a run that saved nothing", file=sys.stderr
+        )
+    shutil.rmtree(os.path.join(run_dir, "tb"), ignore_errors=True)
 
 
 def _fmt(x) -> str:
