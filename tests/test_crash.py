@@ -165,3 +165,22 @@ def test_sigterm_says_where_it_stopped_and_a_second_writer_is_refused(whole, tmp
         "train.py", f"resume={d}", f"steps={STEPS + 2 * CHUNK}", env=_env(), timeout=900
     )
     assert again.returncode == 0, again.stderr[-2000:]
+
+
+@pytest.mark.slow  # a debug study slice: pytest -m slow (CI runs it)
+def test_a_study_killed_writing_its_log_keeps_the_finished_program(tmp_path):
+    out = tmp_path / "block"
+    args = ["seeds=1", "episodes=2", "model=debug", "steps=900", f"out={out}"]
+    args += ["settings=single_1", "programs=crssm"]
+    env = _env("study.json:written")
+    killed = run_cli("study.py", *args, env=env, timeout=1800)
+    assert killed.returncode == KILLED, killed.stderr[-2000:]
+    evaluated = (out / "crssm-single_1" / "eval.jsonl").read_bytes()
+    assert not (out / "study.json").exists()
+    again = run_cli("study.py", *args, env=_env(), timeout=900)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "evaluated already" in again.stdout  # nothing trained or evaluated again
+    assert (out / "crssm-single_1" / "eval.jsonl").read_bytes() == evaluated
+    rec = json.load(open(out / "study.json"))["programs"]["crssm-single_1"]
+    assert rec["agents"] == 1 and len(rec["convergence"]) == 1
+    assert (out / "report" / "claims.md").exists()

@@ -13,6 +13,7 @@ from mjx_dreamer.agent.context import method
 from mjx_dreamer.cli import dream as dream_cli
 from mjx_dreamer.cli import study
 from mjx_dreamer.config import specs
+from mjx_dreamer.run import files
 
 
 def test_blocks_cover_table_1_and_share_default_with_hidden():
@@ -130,7 +131,7 @@ def test_convergence_of_an_experts_program_follows_the_agent_order(tmp_path):
     assert [g["last"] for g in got] == returns
     assert all(g["setting"] == "specific" and g["reached_at"] is None for g in got)
     # The dream script's agent= range comes from the same order: 40 agents here.
-    (tmp_path / "checkpoint.msgpack").write_bytes(b"")
+    files.write_checked(str(tmp_path / "checkpoint.msgpack"), b"\x80")
     assert dream_cli.parse([str(tmp_path), "agent=39"])[1].agent == 39
     with pytest.raises(ValueError, match="out of range .the run has 40"):
         dream_cli.parse([str(tmp_path), "agent=40"])

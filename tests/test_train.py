@@ -1,5 +1,6 @@
 """Training program: learning smoke, resume bit-exactness, batched == alone, NaN, CLI."""
 
+import dataclasses
 import json
 import os
 import socket
@@ -244,14 +245,13 @@ def test_damaged_checkpoint_is_refused_before_building_and_keeps_config(
         f.seek(size // 2)
         f.write(bytes(b ^ 0xFF for b in chunk))
     assert path.stat().st_size == size
-    cfg = rundir.resolve([f"resume={broken}", "steps=100000", "progress=false"])
 
     def built(*a, **k):
         raise AssertionError("the program was built before the checksum was checked")
 
     monkeypatch.setattr(trainer, "make_program", built)
     with pytest.raises(files.CheckpointError, match="corrupt checkpoint .*sha256"):
-        trainer.train(cfg)
+        rundir.resolve([f"resume={broken}", "steps=100000", "progress=false"])
     assert (broken / "config.json").read_bytes() == before
     monkeypatch.undo()
     r = _cli(f"resume={broken}", "steps=100000")
@@ -267,10 +267,12 @@ def test_corrupt_checkpoint_is_a_clear_error(full_run, tmp_path):
     shutil.copytree(full_run, broken)
     with open(broken / checkpoint.CHECKPOINT, "r+b") as f:
         f.truncate(1000)
-    cfg = rundir.resolve([f"resume={broken}", "progress=false"])
     with pytest.raises(files.CheckpointError, match="corrupt checkpoint"):
-        trainer.train(cfg)
+        rundir.resolve([f"resume={broken}", "progress=false"])
     os.remove(broken / checkpoint.CHECKPOINT)
+    with pytest.raises(C.ConfigError, match="cannot resume: no checkpoint"):
+        rundir.resolve([f"resume={broken}", "progress=false"])
+    cfg = rundir.resolve([f"run_dir={broken}", "progress=false"])
     with pytest.raises(files.CheckpointError, match="no checkpoint"):
-        trainer.train(cfg)
+        trainer.train(dataclasses.replace(cfg, resume=str(broken)))
     assert jax.devices()[0].platform == "cpu"

@@ -213,6 +213,7 @@ def run(opts: StudyOptions, overrides: list[str]) -> dict:
 
 
 def _run_block(opts: StudyOptions, overrides: list[str]) -> dict:
+    from mjx_dreamer.config import specs
     from mjx_dreamer.run import checkpoint, evaluation, rundir, trainer
 
     out, b = opts.out, BLOCKS[opts.block]
@@ -229,6 +230,13 @@ def _run_block(opts: StudyOptions, overrides: list[str]) -> dict:
         rec = log["programs"].setdefault(p.name, {})
         if evaluated(p.name):
             print(f"[study] {p.name}: evaluated already", flush=True)
+            if "convergence" not in rec:  # evaluated, but stopped before this record
+                rec.update(
+                    agents=len(specs.agent_specs(rundir.read_config(d))),
+                    convergence=convergence(d, TARGETS.get(b.env)),
+                    times="not recorded: the study stopped before it wrote them",
+                )
+                _write_json(log_path, log)
         else:
             resume = os.path.exists(os.path.join(d, checkpoint.CHECKPOINT))
             argv = [f"resume={d}"] if resume else program_args(opts, p, overrides)
