@@ -4,6 +4,8 @@
     python bench/peer.py --pairs 5 --steps 3      # A/B/A/B, writes bench/results/peer-*.json
     python bench/peer.py --variant noynn:xla=--xla_cpu_experimental_ynn_fusion_type= ...
     python bench/peer.py --chunk 4 ...            # ours: 4 updates per XLA call
+    python bench/peer.py --pairs 10 --steps 1 --settle 3 --peer-malloc \
+        --variant "ours-system:env=MJX_DREAMER_MALLOC=system"   # like for like
 
 Two long-lived worker processes are started and compiled once: the peer's train step
 (bench/peer_step.py in the peer venv) and ours (this file with --worker, `env=walker
@@ -16,7 +18,11 @@ inputs), float32, on the CPU.
 
 Our workers re-exec with the caching allocator the CLI gets (mjx_dreamer/hostmem.py;
 env=MJX_DREAMER_MALLOC=glibc or =system times one without); the peer runs as published,
-and --peer-malloc adds a second peer worker with the same allocator.
+and --peer-malloc adds a second peer worker with the same allocator. Every worker is
+labelled with its allocator; a worker of ours whose allocator a peer worker shares gets
+`like_for_like` in the summary (the pairs' ratios against that peer), beside the
+ratio against the peer as published. Each timing records the load: the 1-minute load
+average before it and the CPU seconds every other process used during it.
 
 --variant NAME:xla=FLAGS:env=K=V,...:OVERRIDES adds another of our workers (extra XLA
 flags, environment variables, config overrides), alternated in each pair as well;
@@ -232,6 +238,31 @@ def parse_variant(spec: str, chunk: int = 0) -> tuple[str, str, dict, list[str],
     return name, xla, env, overrides, chunk
 
 
+def cpu_seconds(pid: int | None = None) -> float:
+    """Busy CPU seconds so far: of the whole machine (/proc/stat), or of one process."""
+    tick = os.sysconf("SC_CLK_TCK")
+    if pid is None:
+        with open("/proc/stat") as f:
+            fields = [int(x) for x in f.readline().split()[1:]]
+        return (sum(fields) - fields[3] - fields[4]) / tick  # less idle and iowait
+    with open(f"/proc/{pid}/stat") as f:
+        rest = f.read().rsplit(")", 1)[1].split()
+    return (int(rest[11]) + int(rest[12])) / tick  # utime + stime
+
+
+def allocator(name: str, env: dict) -> str:
+    """The allocator a worker runs with: the peers' by --peer-malloc, ours by
+    MJX_DREAMER_MALLOC (unset: mimalloc where installed, as the CLI)."""
+    from mjx_dreamer.run import hostmem
+
+    if name == "peer":
+        return "system"
+    choice = env.get(hostmem.CHOICE, "auto")
+    if choice in ("auto", "mimalloc"):
+        return "mimalloc" if hostmem.mimalloc_library() else "glibc"
+    return choice
+
+
 def machine() -> dict:
     cpu = ""
     try:
@@ -341,6 +372,14 @@ def main() -> None:
         if xla:
             e["XLA_FLAGS"] = xla
         specs.append((name, cmd + base_overrides + overrides, e))
+    mallocs = {name: allocator(name, env) for name, _, env in specs}
+    peers = {mallocs[n]: n for n in ("peer", "peer-malloc") if n in mallocs}
+    # Each of our workers against the peer that runs with its allocator, where timed.
+    same_malloc = {
+        n: peers[m]
+        for n, m in mallocs.items()
+        if n not in peers.values() and m in peers
+    }
     # Started and compiled one at a time, so each compile has the machine to itself.
     workers, ready = [], {}
     for name, argv, env in specs:
@@ -355,9 +394,18 @@ def main() -> None:
             order = workers if i % 2 == 0 else workers[::-1]  # A B / B A
             for w in order:
                 time.sleep(args.settle)
+                load1 = os.getloadavg()[0]
+                busy, own = cpu_seconds(), cpu_seconds(w.proc.pid)
                 reply = w.ask(f"steps {args.steps}")
+                others = cpu_seconds() - busy - (cpu_seconds(w.proc.pid) - own)
                 times = reply["times"]
-                row[w.name] = {"times_s": times, "median_s": statistics.median(times)}
+                row[w.name] = {
+                    "times_s": times,
+                    "median_s": statistics.median(times),
+                    # What else ran: the 1-min load average before, and the CPU
+                    # seconds of every other process during the timed updates.
+                    "load": {"load1_before": load1, "others_cpu_s": round(others, 2)},
+                }
                 # Only our workers report usage (the peer's step script does not).
                 if "usage" in reply:
                     row[w.name]["usage"] = reply["usage"]
@@ -365,6 +413,12 @@ def main() -> None:
                 row[f"ratio_{w.name}"] = (
                     row["peer"]["median_s"] / row[w.name]["median_s"]
                 )
+            for w in workers:  # like for like: the peer with the same allocator
+                twin = same_malloc.get(w.name)
+                if twin and twin != "peer":
+                    row[f"ratio_{w.name}_vs_{twin}"] = (
+                        row[twin]["median_s"] / row[w.name]["median_s"]
+                    )
             pairs.append(row)
             print(
                 f"pair {i}: "
@@ -389,10 +443,25 @@ def main() -> None:
     for w in workers:
         med = statistics.median(p[w.name]["median_s"] for p in pairs)
         summary[w.name] = {"median_update_s": med, "updates_per_s": 1.0 / med}
+        summary[w.name]["allocator"] = mallocs[w.name]
+        summary[w.name]["others_cpu_s_median"] = statistics.median(
+            p[w.name]["load"]["others_cpu_s"] for p in pairs
+        )
         if w.name != "peer":
             ratios = [p[f"ratio_{w.name}"] for p in pairs]
             summary[w.name]["median_ratio_vs_peer"] = statistics.median(ratios)
             summary[w.name]["ratio_range"] = [min(ratios), max(ratios)]
+        twin = same_malloc.get(w.name)
+        if twin:  # the like-for-like figure: both sides with one allocator
+            key = f"ratio_{w.name}" if twin == "peer" else f"ratio_{w.name}_vs_{twin}"
+            ratios = [p[key] for p in pairs]
+            summary[w.name]["like_for_like"] = {
+                "against": twin,
+                "allocator": mallocs[w.name],
+                "median_ratio": statistics.median(ratios),
+                "ratio_range": [min(ratios), max(ratios)],
+                "pairs": len(ratios),
+            }
     date = time.strftime("%Y-%m-%d")
     record = {
         "command": "python " + " ".join(sys.argv),
@@ -403,7 +472,8 @@ def main() -> None:
             "warm train-step time, official DreamerV3 1.5.0 (peer) vs ours, config small, "
             f"vector walker, batch {args.batch} x {args.length}, float32, CPU; each pair "
             f"times {args.steps} updates of each worker back to back (order alternating); "
-            "ratio = peer s / ours s (peer-malloc: the peer with our allocator)"
+            "ratio = peer s / ours s (peer-malloc: the peer with our allocator); "
+            "like_for_like: against the peer worker with the same allocator"
         ),
         "workers": {
             w.name: {**ready[w.name], "argv": w.proc.args[1:]} for w in workers
@@ -419,7 +489,14 @@ def main() -> None:
         json.dump(record, f, indent=1)
     for name, s in summary.items():
         extra = f"  ratio {s['median_ratio_vs_peer']:.2f}" if name != "peer" else ""
-        print(f"{name}: {s['updates_per_s']:.3f} updates/s{extra}")
+        if "like_for_like" in s:
+            f = s["like_for_like"]
+            lo, hi = f["ratio_range"]
+            extra += (
+                f"  like for like ({f['allocator']}, vs {f['against']}) "
+                f"{f['median_ratio']:.2f} ({lo:.2f}-{hi:.2f})"
+            )
+        print(f"{name} [{s['allocator']}]: {s['updates_per_s']:.3f} updates/s{extra}")
     print("wrote", path)
 
 
