@@ -17,6 +17,7 @@ from collections.abc import Callable
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
@@ -90,7 +91,13 @@ def _is_global(x) -> bool:
 
 
 def agent_mesh(num_agents: int, max_devices: int = 0) -> Mesh | None:
-    """1-D mesh over the most devices (<= max_devices, 0 = all) that divide num_agents."""
+    """1-D mesh for num_agents agents over at most max_devices devices (0 = all).
+
+    Devices that divide the agents split them evenly. In one process, when more
+    devices would give each fewer agents even with the count padded up to a multiple
+    (5 agents on 2 devices: 3 each instead of 5 on one), the mesh takes them all and
+    over_agents pads the agent axis (docs/benchmarks.md, section 2.1).
+    """
     devices = jax.devices()
     limit = min(len(devices), max_devices or len(devices), num_agents)
     d = max(k for k in range(1, limit + 1) if num_agents % k == 0)
@@ -99,28 +106,54 @@ def agent_mesh(num_agents: int, max_devices: int = 0) -> Mesh | None:
             f"{jax.process_count()} processes with {len(devices)} devices in all: "
             f"the agent count ({num_agents}) must be a multiple of {len(devices)}"
         )
+    if jax.process_count() == 1 and -(-num_agents // limit) < num_agents // d:
+        d = limit
     return Mesh(devices[:d], (AXIS,)) if d > 1 else None
 
 
 def over_agents(
     fn: Callable, mesh: Mesh | None, donate: bool = False
 ) -> Callable[..., Any]:
-    """jit(vmap(fn)) with every argument and output split along its leading agent axis."""
+    """jit(vmap(fn)) with every argument and output split along its leading agent axis.
+
+    An agent count the mesh does not divide is padded inside the program with copies
+    of the last agent, whose results are dropped; arguments and results then stay
+    whole on every device (replicated), and each agent computes what it would alone.
+    """
     donate_argnums = (0,) if donate else ()
     vfn = jax.vmap(fn)
     if mesh is None:
         return jax.jit(vfn, donate_argnums=donate_argnums)
     spec = PartitionSpec(AXIS)
-    jitted = jax.jit(
-        jax.shard_map(vfn, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False),
-        donate_argnums=donate_argnums,
+    split = jax.shard_map(
+        vfn, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False
     )
-    sharding = NamedSharding(mesh, spec)
+    jitted = jax.jit(split, donate_argnums=donate_argnums)
+    sharding, whole = NamedSharding(mesh, spec), NamedSharding(mesh, PartitionSpec())
+
+    def padded(*args):
+        count = jax.tree.leaves(args)[0].shape[0]
+        extra = -count % mesh.size
+        pad = lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)])
+        out = split(*jax.tree.map(pad, args))
+        return jax.tree.map(lambda x: x[:count], out)
+
+    jitted_padded = jax.jit(padded, donate_argnums=donate_argnums, out_shardings=whole)
+
+    def pick(args):
+        if jax.tree.leaves(args)[0].shape[0] % mesh.size:
+            return jitted_padded, whole
+        return jitted, sharding
 
     def call(*args):
         # Host arrays and checkpoints loaded on one device are placed once here;
-        # arrays already split this way are not copied.
-        return jitted(*jax.device_put(args, sharding))
+        # arrays already placed this way are not copied.
+        program, placed = pick(args)
+        return program(*jax.device_put(args, placed))
 
-    call.lower = lambda *a: jitted.lower(*jax.device_put(a, sharding))
+    def lower(*args):
+        program, placed = pick(args)
+        return program.lower(*jax.device_put(args, placed))
+
+    call.lower = lower
     return call
