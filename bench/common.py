@@ -44,6 +44,13 @@ def write_result(out_dir: str, name: str, device, payload: dict) -> str:
     return path
 
 
+def defaults_then(defaults: list[str], overrides: list[str]) -> list[str]:
+    """A script's default config keys, less those the command line sets, then the
+    command line (the config refuses a key given twice)."""
+    given = {o.split("=", 1)[0] for o in overrides}
+    return [d for d in defaults if d.split("=", 1)[0] not in given] + list(overrides)
+
+
 HELP_WORDS = ("-h", "--help")
 
 

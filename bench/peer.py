@@ -47,7 +47,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # This checkout's option framework reads the command line, also in a worker that times
 # another checkout (use_package_root).
 sys.path.insert(0, ROOT)
-from bench.common import parse_options  # noqa: E402
+from bench.common import defaults_then, parse_options  # noqa: E402
 from mjx_dreamer.config.options import opt  # noqa: E402
 
 PEER_VENV = os.environ.get(
@@ -93,10 +93,8 @@ def ours_worker(batch: int, length: int, chunk: int, overrides: list[str]) -> No
     from mjx_dreamer.loop.sharding import over_agents
 
     t0 = time.time()
-    cfg = C.parse(
-        ["env=walker", "model=small", f"train.batch={batch}", f"train.length={length}"]
-        + overrides
-    )
+    shape = [f"train.batch={batch}", f"train.length={length}"]
+    cfg = C.parse(defaults_then(["env=walker", "model=small", *shape], overrides))
     env = envs.from_config(cfg.env)
     agent = make_agent(
         cfg.model,
@@ -335,12 +333,14 @@ def main() -> None:
     from mjx_dreamer import config as C
 
     try:
-        C.parse(["env=walker", "model=small", *base_overrides])
+        C.parse(defaults_then(["env=walker", "model=small"], base_overrides))
         variants = [("ours", "", {}, base_overrides, args.chunk)] + [
             parse_variant(v, args.chunk) for v in args.variant
         ]
         for v in variants[1:]:
-            C.parse(["env=walker", "model=small", *base_overrides, *v[3]])
+            C.parse(
+                defaults_then(["env=walker", "model=small"], [*base_overrides, *v[3]])
+            )
     except Exception as e:  # a bad override: one line, before any compile
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)

@@ -25,7 +25,12 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
-from bench.common import parse_options, refusing_bad_input, write_result  # noqa: E402
+from bench.common import (  # noqa: E402
+    defaults_then,
+    parse_options,
+    refusing_bad_input,
+    write_result,
+)
 from mjx_dreamer import config as C  # noqa: E402
 from mjx_dreamer.config import iters_per_chunk  # noqa: E402
 from mjx_dreamer.config.options import opt  # noqa: E402
@@ -118,7 +123,7 @@ def main() -> None:
     got = parse_options(Options, None, __doc__, rest=True)
     args, overrides = got.options, got.rest
     with refusing_bad_input():
-        base = C.parse(["train.chunk_iters=8", *overrides])
+        base = C.parse(defaults_then(["train.chunk_iters=8"], overrides))
     dev = jax.devices()[0]
     rows = [
         measure(base, int(g), args.chunks, int(d), args.flops)

@@ -375,3 +375,18 @@ def test_resume_is_refused_for_what_would_lose_or_mix_runs(tmp_path):
     assert rundir.resolve([f"resume={d}", "steps=4000"]).train.steps == 4000
     with pytest.raises(C.ConfigError, match="already holds a run"):
         rundir.resolve(["model=debug", f"run_dir={d}"])
+
+
+def test_a_bench_scripts_default_keys_yield_to_the_command_line():
+    """bench/train.py defaults train.chunk_iters=8; a command line that sets it (as the
+    documented commands do) must win rather than be refused as a key given twice."""
+    sys.path.insert(0, ROOT)
+    from bench.common import defaults_then
+
+    argv = defaults_then(
+        ["train.chunk_iters=8", "env=walker"], ["train.chunk_iters=48"]
+    )
+    assert argv == ["env=walker", "train.chunk_iters=48"]
+    assert C.parse(argv).train.chunk_iters == 48
+    with pytest.raises(C.ConfigError, match="given twice"):
+        C.parse(["train.chunk_iters=8", "train.chunk_iters=48"])
