@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from flax import serialization
 
-from mjx_dreamer.run import checkpoint, files, lock
+from mjx_dreamer.run import checkpoint, files, lock, rundir
 
 
 @pytest.fixture
@@ -204,6 +204,13 @@ def test_a_second_writer_is_refused_while_the_first_holds_the_lock(tmp_path):
         with pytest.raises(lock.Busy, match=rf"in use by process {os.getpid()}"):
             with lock.locked(str(d)):
                 pass
+        lock.check_free(str(tmp_path))  # no lock file: free
+        with pytest.raises(lock.Busy, match="in use by process"):
+            lock.check_free(str(d))
+        # A resume of a directory in use says so first, before steps or checkpoint.
+        with pytest.raises(lock.Busy, match="in use by process"):
+            rundir.resolve([f"resume={d}", "steps=1"])
+    lock.check_free(str(d))
     with lock.locked(str(d)):  # released when the holder is done
         pass
     new = tmp_path / "new"

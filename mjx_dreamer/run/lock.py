@@ -32,18 +32,7 @@ def locked(folder: str, what: str = "run", enabled: bool = True):
         return
     created = not os.path.isdir(folder)
     os.makedirs(folder, exist_ok=True)
-    path = os.path.join(folder, LOCK)
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "?"
-        os.close(fd)
-        raise Busy(
-            f"{folder} is in use by process {holder} (a training run, evaluation or "
-            f"study on it), and a {what} needs it alone: wait until that process "
-            "ends, or stop it"
-        ) from None
+    fd = _acquire(folder, what)
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
     ok = False
@@ -54,3 +43,26 @@ def locked(folder: str, what: str = "run", enabled: bool = True):
         os.close(fd)  # releases the lock
         if created and not ok and os.listdir(folder) == [LOCK]:
             shutil.rmtree(folder, ignore_errors=True)
+
+
+def check_free(folder: str, what: str = "run") -> None:
+    """Busy (one line naming the holder) if another process holds folder's lock; a
+    check before anything else is read, not a hold (``locked`` takes the lock)."""
+    if os.path.exists(os.path.join(folder, LOCK)):
+        os.close(_acquire(folder, what))
+
+
+def _acquire(folder: str, what: str) -> int:
+    """An fd holding folder's lock, or Busy naming the process that holds it."""
+    fd = os.open(os.path.join(folder, LOCK), os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "?"
+        os.close(fd)
+        raise Busy(
+            f"{folder} is in use by process {holder} (a training run, evaluation or "
+            f"study on it), and a {what} needs it alone: wait until that process "
+            "ends, or stop it"
+        ) from None
+    return fd

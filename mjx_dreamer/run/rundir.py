@@ -14,7 +14,7 @@ import time
 from envs.contexts import VARIED
 from mjx_dreamer import config as C
 from mjx_dreamer.agent.context import READS_CONTEXT
-from mjx_dreamer.run import files
+from mjx_dreamer.run import files, lock
 from mjx_dreamer.run.checkpoint import CHECKPOINT, read_meta
 
 CONFIG = "config.json"
@@ -73,6 +73,7 @@ def resolve(argv: list[str]) -> C.Config:
         files.check_writable(run_dir, "run_dir")
         return dataclasses.replace(cfg, run_dir=run_dir)
     resume = given[0]
+    lock.check_free(resume, "training run")  # in use says so before anything else
     try:
         base = read_config(resume, need_checkpoint=True)
     except files.CheckpointError as e:
