@@ -118,7 +118,8 @@ def over_agents(
 
     An agent count the mesh does not divide is padded inside the program with copies
     of the last agent, whose results are dropped; arguments and results then stay
-    whole on every device (replicated), and each agent computes what it would alone.
+    whole on every device (replicated), and each agent's results equal the unpadded
+    program's to float rounding (tests/test_sharding.py).
     """
     donate_argnums = (0,) if donate else ()
     vfn = jax.vmap(fn)
