@@ -1,4 +1,4 @@
-"""Spread the agent axis over devices: each device runs the vmapped program on G/D agents.
+"""Spread the agent axis over devices: each runs the vmapped program on ceil(G/D) agents.
 
 Agents never talk to each other, so the program is `shard_map` of the agent-vmapped
 function over a 1-D mesh named ``agents``: no collectives, and each agent computes the
