@@ -44,12 +44,11 @@ def split(base: C.Config, agents: int, ratios: list[float], chunks: int, devices
             base, train=dataclasses.replace(base.train, train_ratio=r)
         )
         row = measure(cfg, agents, chunks, devices, flops=False)
-        q, p = cfg.block
-        row.update(train_ratio=r, updates=iters_per_chunk(cfg) // q * p)
-        points.append(row)
+        points.append({**row, "train_ratio": r})
     (a, b) = points
-    u = (a["chunk_seconds"] - b["chunk_seconds"]) / (a["updates"] - b["updates"])
-    acting = a["chunk_seconds"] - u * a["updates"]
+    n_a, n_b = a["updates_per_chunk"], b["updates_per_chunk"]
+    u = (a["chunk_seconds"] - b["chunk_seconds"]) / (n_a - n_b)
+    acting = a["chunk_seconds"] - u * n_a
     return {
         "agents": agents,
         "devices": a["devices"],
@@ -58,7 +57,7 @@ def split(base: C.Config, agents: int, ratios: list[float], chunks: int, devices
         "acting_s_per_chunk": acting,
         "chunk_s": a["chunk_seconds"],
         "acting_share": acting / a["chunk_seconds"],
-        "update_share": u * a["updates"] / a["chunk_seconds"],
+        "update_share": u * n_a / a["chunk_seconds"],
         "env_iterations_per_chunk": iters_per_chunk(base),
     }
 

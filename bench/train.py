@@ -97,6 +97,7 @@ def measure(
         "agents": agents,
         "devices": program.devices,
         "chunk_seconds": dt,
+        "updates_per_chunk": updates,
         "first_chunk_seconds": compile_s,
         "updates_per_s_per_agent": updates / dt,
         "updates_per_s_total": updates * agents / dt,
