@@ -39,9 +39,24 @@ def write_result(out_dir: str, name: str, device, payload: dict) -> str:
     }
     os.makedirs(out_dir, exist_ok=True)
     path = os.path.join(out_dir, f"{name}-{device.platform}-{date}.json")
-    with open(path, "w") as f:
+    # Through a temporary file: a run killed while writing leaves the last whole JSON.
+    with open(path + ".tmp", "w") as f:
         json.dump(record, f, indent=1)
+    os.replace(path + ".tmp", path)
     return path
+
+
+def with_ratios(rows: list[dict], peak: tuple | None) -> list[dict]:
+    """Rows with wall time relative to the first row, and TFLOP/s and fractions of the
+    card's peaks where the first row counted one update's FLOPs."""
+    one, f = rows[0], rows[0]["update_flops"]
+    for r in rows:
+        r["wall_ratio_vs_1"] = r["chunk_seconds"] / one["chunk_seconds"]
+        if f:
+            r["tflops"] = f * r["updates_per_s_total"] / 1e12
+            for name, value in zip(("bf16", "tf32", "fp32"), peak or (), strict=False):
+                r[f"fraction_of_{name}_peak"] = r["tflops"] / value
+    return rows
 
 
 def defaults_then(defaults: list[str], overrides: list[str]) -> list[str]:

@@ -29,6 +29,7 @@ from bench.common import (  # noqa: E402
     defaults_then,
     parse_options,
     refusing_bad_input,
+    with_ratios,
     write_result,
 )
 from mjx_dreamer import config as C  # noqa: E402
@@ -77,11 +78,15 @@ def measure(
     env = envs.from_config(cfg.env)
     program = make_program(cfg, env)
     keys, pools = training_pools(cfg, env)
-    runner = program.prefill(program.init(keys, pools))[0]
+    t0 = time.time()
+    runner = jax.block_until_ready(program.prefill(program.init(keys, pools))[0])
+    prefill_s = time.time() - t0
+    print(f"[{agents} agents] init + prefill {prefill_s:.1f} s", flush=True)
     t0 = time.time()
     runner, m = program.train_chunk(runner)
     jax.block_until_ready(m)
     compile_s = time.time() - t0
+    print(f"[{agents} agents] first chunk (compile) {compile_s:.1f} s", flush=True)
     t0 = time.time()
     for _ in range(chunks):
         runner, m = program.train_chunk(runner)
@@ -99,6 +104,7 @@ def measure(
         "chunk_seconds": dt,
         "updates_per_chunk": updates,
         "first_chunk_seconds": compile_s,
+        "init_prefill_seconds": prefill_s,
         "updates_per_s_per_agent": updates / dt,
         "updates_per_s_total": updates * agents / dt,
         "env_steps_per_s_total": iters * cfg.env.num_envs * agents / dt,
@@ -126,43 +132,37 @@ def main() -> None:
     with refusing_bad_input():
         base = C.parse(defaults_then(["train.chunk_iters=8"], overrides))
     dev = jax.devices()[0]
-    rows = [
-        measure(base, int(g), args.chunks, int(d), args.flops)
-        for d in args.devices.split(",")
-        for g in args.agents.split(",")
-    ]
-    one = rows[0]
     kind = dev.device_kind
     peak = next((v for k, v in PEAK_TFLOPS.items() if k in kind), None)
+    rows = []
+    for d in args.devices.split(","):
+        for g in args.agents.split(","):
+            rows.append(measure(base, int(g), args.chunks, int(d), args.flops))
+            # Written after every row: a run cut short keeps the rows it finished.
+            path = write_result(
+                args.out,
+                f"train{args.suffix}",
+                dev,
+                {"config": C.to_dict(base), "rows": with_ratios(rows, peak)},
+            )
     print(f"device: {kind}  config: {' '.join(overrides) or 'paper'}")
     print(
         f"{'agents':>6} {'dev':>4} {'upd/s/agent':>12} {'upd/s total':>12} {'env st/s':>10} "
         f"{'chunk s':>8} {'wall x vs 1':>11}"
     )
     for r in rows:
-        r["wall_ratio_vs_1"] = r["chunk_seconds"] / one["chunk_seconds"]
         print(
             f"{r['agents']:>6} {r['devices']:>4} {r['updates_per_s_per_agent']:>12.2f} "
             f"{r['updates_per_s_total']:>12.2f} {r['env_steps_per_s_total']:>10.1f} "
             f"{r['chunk_seconds']:>8.2f} {r['wall_ratio_vs_1']:>11.2f}"
         )
+    one = rows[0]
     if one["update_flops"]:
         f = one["update_flops"]
         achieved = f * one["updates_per_s_per_agent"]
         print(
             f"one update: {f / 1e9:.1f} GFLOP; 1 agent reaches {achieved / 1e12:.3f} TFLOP/s"
         )
-        for r in rows:
-            r["tflops"] = f * r["updates_per_s_total"] / 1e12
-            if peak:
-                for name, value in zip(("bf16", "tf32", "fp32"), peak, strict=True):
-                    r[f"fraction_of_{name}_peak"] = r["tflops"] / value
-    path = write_result(
-        args.out,
-        f"train{args.suffix}",
-        dev,
-        {"config": C.to_dict(base), "rows": rows},
-    )
     print("wrote", path)
 
 

@@ -390,3 +390,22 @@ def test_a_bench_scripts_default_keys_yield_to_the_command_line():
     assert C.parse(argv).train.chunk_iters == 48
     with pytest.raises(C.ConfigError, match="given twice"):
         C.parse(["train.chunk_iters=8", "train.chunk_iters=48"])
+
+
+def test_bench_rows_get_wall_ratios_and_peak_fractions_from_the_first_row():
+    """bench/train.py writes its JSON after every row through with_ratios: each row's
+    wall time is relative to the first, and TFLOP/s come from the first row's FLOPs."""
+    sys.path.insert(0, ROOT)
+    from bench.common import with_ratios
+
+    first = {"chunk_seconds": 2.0, "update_flops": 1e12, "updates_per_s_total": 10.0}
+    later = {"chunk_seconds": 5.0, "update_flops": None, "updates_per_s_total": 40.0}
+    got = with_ratios([dict(first), dict(later)], (100.0, 50.0, 10.0))
+    assert [r["wall_ratio_vs_1"] for r in got] == [1.0, 2.5]
+    assert [r["tflops"] for r in got] == [10.0, 40.0]
+    assert got[1]["fraction_of_bf16_peak"] == 0.4
+    assert got[1]["fraction_of_fp32_peak"] == 4.0
+    unknown = with_ratios([dict(first)], None)[0]
+    assert unknown["tflops"] == 10.0 and "fraction_of_bf16_peak" not in unknown
+    none = with_ratios([dict(later)], (1.0, 1.0, 1.0))[0]
+    assert "tflops" not in none and none["wall_ratio_vs_1"] == 1.0
