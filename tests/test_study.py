@@ -35,6 +35,11 @@ def test_blocks_cover_table_1_and_share_default_with_hidden():
     )
     walker = study.BLOCKS["walker-features"]
     assert walker.steps == 100_000 and walker.programs[-1].setting == "experts"
+    wopts, _ = study.parse(["block=walker-features", "seeds=3", "out=/tmp/x"])
+    budget = lambda *o: C.parse(study.program_args(wopts, walker.programs[1], list(o)))
+    assert budget().train.steps == 100_000
+    # steps= in the overrides replaces the block's budget (a debug-sized Walker check).
+    assert budget("steps=324").train.steps == 324
     # The default-context method is the hidden agent trained at the default context.
     assert method("hidden", "default") == "default"
     assert (
@@ -222,3 +227,48 @@ def test_slices_of_a_block_accumulate_into_one_report(tmp_path):
     assert "| single_1 | default |" in table
     log = json.load(open(out / "study.json"))
     assert set(log["programs"]) == {"crssm-single_1", "hidden-default"}
+
+
+def _block_with_extras(tmp_path, block, *extra):
+    """One debug crssm-dual program of `block`, evaluated, then its extras, kept."""
+    out, kept = tmp_path / "block", tmp_path / "kept"
+    args = [f"block={block}", "settings=dual", "programs=crssm", "seeds=1"]
+    args += ["episodes=1", "model=debug", "steps=324", "train.train_ratio=16"]
+    done = run_cli(
+        "study.py", *args, *extra, f"out={out}", f"keep={kept}", timeout=3000
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    rec = json.load(open(out / "study.json"))["programs"]["crssm-dual"]
+    return out / "crssm-dual", kept / "crssm-dual", rec
+
+
+def _inferred_rows(path):
+    rows = [json.loads(x) for x in open(path)]
+    assert rows and all(r["context_source"] == "inferred" for r in rows)
+    assert {r["setting"] for r in rows} == {"dual"}
+    return rows
+
+
+@pytest.mark.slow
+def test_a_walker_program_is_trained_evaluated_and_its_context_inferred(tmp_path):
+    """The Walker block's path before a GPU runs it: infer=true after evaluation."""
+    run, kept, rec = _block_with_extras(tmp_path, "walker-features", "infer=true")
+    rows = _inferred_rows(run / "infer.jsonl")
+    assert {r["env"] for r in rows} == {"walker"}
+    assert rec["infer_seconds"] > 0 and (kept / "infer.jsonl.gz").exists()
+
+
+@pytest.mark.slow
+def test_a_pixel_program_is_trained_evaluated_inferred_and_dreamed(tmp_path):
+    """The pixel block's whole path: train, evaluate, infer, dream, keep the small files."""
+    run, kept, rec = _block_with_extras(
+        tmp_path, "cartpole-pixels", "infer=true", "dreams=true"
+    )
+    rows = _inferred_rows(run / "infer.jsonl")
+    assert {r["obs"] for r in rows} == {"pixels"}
+    summary = json.load(open(run / "dreams" / "dreams.json"))
+    assert rec["dreams"]["agent"] == 0 and rec["dreams"]["seed"] == summary["seed"]
+    pngs = sorted(p.name for p in (kept / "dreams").glob("*.png"))
+    assert pngs and pngs == sorted(p.name for p in (run / "dreams").glob("*.png"))
+    assert (kept / "dreams" / "dreams.json").exists()
+    assert not list((kept / "dreams").glob("*.gif"))

@@ -170,7 +170,8 @@ def program_args(opts: StudyOptions, p: Program, overrides: list[str]) -> list[s
         "progress=false",
         f"run_dir={os.path.join(opts.out, p.name)}",
     ]
-    if b.steps:
+    # The block's budget unless the overrides set one (a debug-sized check of the block).
+    if b.steps and not any(a.startswith(("steps=", "train.steps=")) for a in overrides):
         args.append(f"steps={b.steps}")
     return args + overrides
 
