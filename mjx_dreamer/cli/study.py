@@ -406,7 +406,8 @@ evaluates each crssm / concat program with the context inferred (infer.jsonl, as
 context=inferred); dreams=true (pixel blocks) then writes the dream panels of each crssm /
 concat program's first agent trained on varied pole lengths (<program>/dreams, as dream.py
 with its defaults: 0.1 m and 1.0 m poles, each conditioned on both). The block owns env=,
-obs=, mode=, setting=, run_dir= and resume= (refused as overrides).
+obs=, mode=, setting=, run_dir= and resume= (refused as overrides); steps= replaces a
+block's own budget (the Walker block's 100k).
 """
 
 
