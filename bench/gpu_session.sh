@@ -2,7 +2,8 @@
 # On a GPU host without network access: install the wheels in .whl/, then run the named
 # steps, writing to $OUT.
 # usage: bash bench/gpu_session.sh <commit> step [step ...]   (wheels: bash bench/wheels.sh, copied along in .whl/)
-#   steps: envs train trainbf16 profile trainw eval cartpole:<secs>
+#   steps: envs train trainbf16 profile trainw eval pixels cartpole:<secs>
+#          (pixels: the CartPole-pixels study update at 1, 10, 30 agents; each row is written as it ends)
 #          ab:<suffix>:<override+override...>  (1 and 40 agents, 2 timed chunks, no FLOP count)
 #          abw:<suffix>:<override+...>  (the same on Walker, 1 then 40 agents, up to 220 + 330 s)
 #          old:<suffix>:<override+...>  (the same, from an older tree copied into .old/)
@@ -33,6 +34,9 @@ for step in "$@"; do
             model.compute_dtype=bfloat16 ;;
     profile) timeout 400 python3 -m bench.profile_update --agents 1,40 --out "$OUT" ;;  # why 40 agents cost 12x
     trainw) timeout 240 python3 -m bench.train --agents 1,10 --chunks 2 --suffix=-walker --out "$OUT" env=walker ;;
+    pixels) timeout 450 python3 -m bench.train --agents 1,10,30 --chunks 2 --no-flops --suffix=-pixels-study \
+            --out "$OUT" env=cartpole obs=pixels model=study model.compute_dtype=bfloat16 model.scan_unroll=4 \
+            train.chunk_iters=40 train.prefill=64 ;;
     eval) timeout 200 python3 -m bench.eval --env walker --agents 1,10 --episodes 50 --out "$OUT" ;;
     ab:*) IFS=: read -r _ suf ovr <<<"$step"
       timeout 200 python3 -m bench.train --agents 1,40 --chunks 2 --no-flops \

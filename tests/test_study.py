@@ -229,42 +229,46 @@ def test_slices_of_a_block_accumulate_into_one_report(tmp_path):
     assert set(log["programs"]) == {"crssm-single_1", "hidden-default"}
 
 
-def _block_with_extras(tmp_path, block, *extra):
-    """One debug crssm-dual program of `block`, evaluated, then its extras, kept."""
+def _block_with_extras(tmp_path, block, setting, *extra):
+    """One debug crssm program of `block` in one setting, evaluated, then its extras, kept."""
     out, kept = tmp_path / "block", tmp_path / "kept"
-    args = [f"block={block}", "settings=dual", "programs=crssm", "seeds=1"]
+    args = [f"block={block}", f"settings={setting}", "programs=crssm", "seeds=1"]
     args += ["episodes=1", "model=debug", "steps=324", "train.train_ratio=16"]
     done = run_cli(
         "study.py", *args, *extra, f"out={out}", f"keep={kept}", timeout=3000
     )
     assert done.returncode == 0, done.stderr[-2000:]
-    rec = json.load(open(out / "study.json"))["programs"]["crssm-dual"]
-    return out / "crssm-dual", kept / "crssm-dual", rec
+    name = f"crssm-{setting}"
+    rec = json.load(open(out / "study.json"))["programs"][name]
+    return out / name, kept / name, rec
 
 
-def _inferred_rows(path):
+def _inferred_rows(path, setting):
     rows = [json.loads(x) for x in open(path)]
     assert rows and all(r["context_source"] == "inferred" for r in rows)
-    assert {r["setting"] for r in rows} == {"dual"}
+    assert {r["setting"] for r in rows} == {setting}
     return rows
 
 
 @pytest.mark.slow
 def test_a_walker_program_is_trained_evaluated_and_its_context_inferred(tmp_path):
     """The Walker block's path before a GPU runs it: infer=true after evaluation."""
-    run, kept, rec = _block_with_extras(tmp_path, "walker-features", "infer=true")
-    rows = _inferred_rows(run / "infer.jsonl")
+    run, kept, rec = _block_with_extras(
+        tmp_path, "walker-features", "dual", "infer=true"
+    )
+    rows = _inferred_rows(run / "infer.jsonl", "dual")
     assert {r["env"] for r in rows} == {"walker"}
     assert rec["infer_seconds"] > 0 and (kept / "infer.jsonl.gz").exists()
 
 
 @pytest.mark.slow
 def test_a_pixel_program_is_trained_evaluated_inferred_and_dreamed(tmp_path):
-    """The pixel block's whole path: train, evaluate, infer, dream, keep the small files."""
+    """The pixel block's whole path: train, evaluate, infer, dream, keep the small files.
+    Pole length alone is inferred (11 candidates; both dims: 121, too slow for a CPU)."""
     run, kept, rec = _block_with_extras(
-        tmp_path, "cartpole-pixels", "infer=true", "dreams=true"
+        tmp_path, "cartpole-pixels", "single_1", "infer=true", "dreams=true"
     )
-    rows = _inferred_rows(run / "infer.jsonl")
+    rows = _inferred_rows(run / "infer.jsonl", "single_1")
     assert {r["obs"] for r in rows} == {"pixels"}
     summary = json.load(open(run / "dreams" / "dreams.json"))
     assert rec["dreams"]["agent"] == 0 and rec["dreams"]["seed"] == summary["seed"]
