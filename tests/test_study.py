@@ -40,6 +40,7 @@ def test_blocks_cover_table_1_and_share_default_with_hidden():
     assert budget().train.steps == 100_000
     # steps= in the overrides replaces the block's budget (a debug-sized Walker check).
     assert budget("steps=324").train.steps == 324
+    assert budget("train.steps=500").train.steps == 500
     # The default-context method is the hidden agent trained at the default context.
     assert method("hidden", "default") == "default"
     assert (

@@ -170,8 +170,10 @@ def program_args(opts: StudyOptions, p: Program, overrides: list[str]) -> list[s
         "progress=false",
         f"run_dir={os.path.join(opts.out, p.name)}",
     ]
-    # The block's budget unless the overrides set one (a debug-sized check of the block).
-    if b.steps and not any(a.startswith(("steps=", "train.steps=")) for a in overrides):
+    # The block's budget unless the overrides set one (a debug-sized check of the block);
+    # keys through the config's aliases, so steps= and train.steps= both count.
+    given = {C.ALIASES.get(k, k) for k in (a.split("=", 1)[0] for a in overrides)}
+    if b.steps and "train.steps" not in given:
         args.append(f"steps={b.steps}")
     return args + overrides
 
