@@ -183,6 +183,7 @@ def test_cli_bad_options_and_context_free_agents(run_dir, tmp_path):
         ((one, "context=inferred"), "trained on one context"),
         ((run_dir, "context=guess"), "is not one of ['given', 'inferred']"),
         ((run_dir, "context=inferred", "infer_points=1"), "infer_points must be >= 2"),
+        ((run_dir, "context=inferred", "infer_chunk=-1"), "infer_chunk must be >= 0"),
         ((run_dir, "context=inferred", "infer_estimate=median"), "['mean', 'argmax']"),
         ((run_dir, "infer_forget=0.9"), "infer_forget needs context=inferred"),
     ]:
@@ -204,24 +205,28 @@ def test_every_candidate_is_filtered_and_scored_under_its_own_context(mode):
     agent = make_agent(cfg.model, cfg.mode, 4, 2, True, False, 2)
     state = agent.init(jax.random.PRNGKey(0))
     cands = jnp.asarray(infer.candidate_grid(SPACE, (0, 1), 3))  # [9, 2]
-    inf = infer.make_inference(agent.wm, infer.InferSpec(points=3))
     n = 5
-    carry = inf.init(state.wm, cands, n)
     obs = jax.random.normal(jax.random.PRNGKey(1), (2, n, 4))
-    step = jax.jit(inf.step)
     first = jnp.array([True, False])
-    for t in range(2):
-        carry, est, w = step(
-            state.wm,
-            cands,
-            carry,
-            obs[t],
-            jnp.zeros((n, 0), jnp.uint8),
-            jnp.ones((n,)),
-            jnp.full((n,), first[t]),
-            jnp.zeros((n, 2)),
-            jax.random.PRNGKey(2 + t),
-        )
+
+    def filtered(spec):
+        inf = infer.make_inference(agent.wm, spec)
+        carry, step = inf.init(state.wm, cands, n), jax.jit(inf.step)
+        for t in range(2):
+            carry, est, w = step(
+                state.wm,
+                cands,
+                carry,
+                obs[t],
+                jnp.zeros((n, 0), jnp.uint8),
+                jnp.ones((n,)),
+                jnp.full((n,), first[t]),
+                jnp.zeros((n, 2)),
+                jax.random.PRNGKey(2 + t),
+            )
+        return carry, est, w
+
+    carry, est, w = filtered(infer.InferSpec(points=3))
     assert carry.latent.deter.shape == (9, n, cfg.model.deter)
     np.testing.assert_array_equal(carry.steps, [2] * n)
     assert est.shape == (n, 2) and np.allclose(w.sum(-1), 1.0, atol=1e-5)
@@ -231,6 +236,22 @@ def test_every_candidate_is_filtered_and_scored_under_its_own_context(mode):
     )
     assert np.unique(np.asarray(carry.score[0]).round(5)).size == 9
     np.testing.assert_allclose(est, w @ cands, rtol=1e-5, atol=1e-6)
+    if mode == "crssm":  # chunks of 4, 4 and 1 candidates filter the same chains
+        chunked = filtered(infer.InferSpec(points=3, chunk=4))
+        for a, b in zip(*map(jax.tree.leaves, (chunked, (carry, est, w))), strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+
+
+def test_candidate_chunks_fit_the_memory_bound():
+    frame = (64, 64, 3)
+    per = 64 * 64 * 3 * infer._BYTES_PER_PIXEL
+    assert infer.fitting_chunk(10 * 84 * 50, 121, frame) == 1  # 10 pixel agents
+    rows = 840
+    k = infer.fitting_chunk(rows, 121, frame)
+    assert 1 < k < 121 and k * rows * per <= infer.INFER_BYTES
+    assert (k + 1) * rows * per > infer.INFER_BYTES
+    assert infer.fitting_chunk(4, 121, frame) == 121
+    assert infer.fitting_chunk(10 * 84 * 50, 121, ()) == 121  # vector observations
 
 
 @pytest.mark.slow  # an end-to-end check: pytest -m slow (CI runs it)

@@ -84,6 +84,8 @@ def test_a_slice_restricts_each_program_to_the_settings_and_names_it_so():
         (["settings=experts"], "not in this block's settings"),  # Walker's only
         (["programs=cRSSM"], "not in this block's programs"),
         (["infer=maybe"], "not a bool"),
+        (["infer_points=1"], "infer_points must be"),
+        (["infer_episodes=-1"], "infer_episodes must be"),
         # keys each program of the block sets itself
         (["mode=hidden"], "mode= is the block's to set"),
         (["setting=dual"], "setting= is the block's to set"),
@@ -255,22 +257,32 @@ def _inferred_rows(path, setting):
 def test_a_walker_program_is_trained_evaluated_and_its_context_inferred(tmp_path):
     """The Walker block's path before a GPU runs it: infer=true after evaluation."""
     run, kept, rec = _block_with_extras(
-        tmp_path, "walker-features", "dual", "infer=true"
+        tmp_path, "walker-features", "dual", "infer=true", "infer_episodes=2"
     )
     rows = _inferred_rows(run / "infer.jsonl", "dual")
     assert {r["env"] for r in rows} == {"walker"}
+    assert {len(r["returns"]) for r in rows} == {2}  # eval.jsonl has episodes=1
+    assert rec["infer"] == {"episodes": 2, "candidates": 121, "chunk": 121}
     assert rec["infer_seconds"] > 0 and (kept / "infer.jsonl.gz").exists()
 
 
 @pytest.mark.slow
 def test_a_pixel_program_is_trained_evaluated_inferred_and_dreamed(tmp_path):
     """The pixel block's whole path: train, evaluate, infer, dream, keep the small files.
-    Pole length alone is inferred (11 candidates; both dims: 121, too slow for a CPU)."""
+    Pole length alone is inferred (5 candidates; both dims at 11 points: 121, too slow here)."""
     run, kept, rec = _block_with_extras(
-        tmp_path, "cartpole-pixels", "single_1", "infer=true", "dreams=true"
+        tmp_path,
+        "cartpole-pixels",
+        "single_1",
+        "infer=true",
+        "infer_points=5",
+        "dreams=true",
     )
     rows = _inferred_rows(run / "infer.jsonl", "single_1")
     assert {r["obs"] for r in rows} == {"pixels"}
+    assert {r["infer"]["points"] for r in rows} == {5} and rec["infer"][
+        "candidates"
+    ] == 5
     summary = json.load(open(run / "dreams" / "dreams.json"))
     assert rec["dreams"]["agent"] == 0 and rec["dreams"]["seed"] == summary["seed"]
     pngs = sorted(p.name for p in (kept / "dreams").glob("*.png"))

@@ -51,6 +51,12 @@ class EvalOptions:
     infer_warmup: int = opt(
         0, "steps the agent acts with the default context first", NONNEG
     )
+    infer_chunk: int = opt(
+        0,
+        "candidates filtered at once per step (0: as many as keep a pass's decoded "
+        "frames under 8 GiB; all of them for vector observations)",
+        NONNEG,
+    )
 
 
 def parse(argv: list[str]) -> tuple[list[str], EvalOptions]:
@@ -100,6 +106,7 @@ def _one(d: str, opts: EvalOptions) -> str:
         forget=opts.infer_forget,
         estimate=opts.infer_estimate,
         warmup=opts.infer_warmup,
+        chunk=opts.infer_chunk,
     )
     info = inference.evaluate_inferred(
         d, opts.episodes, opts.deterministic, opts.seed, spec=spec
@@ -107,7 +114,8 @@ def _one(d: str, opts: EvalOptions) -> str:
     return (
         f"{d}: {info['agents']} agents x {info['contexts']} contexts x "
         f"{info['episodes']} episodes, context inferred over "
-        f"{info['candidates']} candidates in {info['seconds']:.1f} s -> "
+        f"{info['candidates']} candidates ({info['chunk']} at once) in "
+        f"{info['seconds']:.1f} s -> "
         f"{inference.INFER_FILE}"
     )
 

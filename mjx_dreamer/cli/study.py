@@ -21,7 +21,7 @@ from typing import NamedTuple
 from mjx_dreamer import config as C
 from mjx_dreamer.cli import common
 from mjx_dreamer.config import options
-from mjx_dreamer.config.options import POS, between, opt
+from mjx_dreamer.config.options import NONNEG, POS, at_least, between, opt
 from mjx_dreamer.run import files
 
 SETTINGS = "single_0,single_1,dual"
@@ -121,6 +121,12 @@ class StudyOptions:
         "", "only these of its programs (hidden, crssm, concat, experts)"
     )
     infer: bool = opt(False, "then evaluate crssm / concat programs, context inferred")
+    infer_episodes: int = opt(
+        0,
+        "episodes per (agent, context) with the context inferred (0: episodes=)",
+        NONNEG,
+    )
+    infer_points: int = opt(11, "inference candidates per varied dim", at_least(2))
     dreams: bool = opt(False, "then the dream panels of crssm / concat pixel programs")
     seed_set: int = opt(
         0, "0: the paper's seed labels; k: disjoint ones", between(0, 99)
@@ -293,6 +299,7 @@ def _extras(opts: StudyOptions, p: Program, d: str, rec: dict) -> bool:
     (dreams=true, pixel programs) of a program whose agents read the context; each step
     is skipped when its file exists. True if anything ran."""
     from mjx_dreamer.agent.context import READS_CONTEXT
+    from mjx_dreamer.loop import infer
     from mjx_dreamer.run import inference
 
     ran = False
@@ -300,8 +307,11 @@ def _extras(opts: StudyOptions, p: Program, d: str, rec: dict) -> bool:
         return ran
     if opts.infer and not os.path.exists(os.path.join(d, inference.INFER_FILE)):
         t0 = time.time()
-        info = inference.evaluate_inferred(d, episodes=opts.episodes)
+        episodes = opts.infer_episodes or opts.episodes
+        spec = infer.InferSpec(points=opts.infer_points)
+        info = inference.evaluate_inferred(d, episodes=episodes, spec=spec)
         rec["infer_seconds"] = time.time() - t0
+        rec["infer"] = {k: info[k] for k in ("episodes", "candidates", "chunk")}
         print(f"[study] {p.name}: context inferred ({info['candidates']} candidates)")
         ran = True
     pixels = BLOCKS[opts.block].obs == "pixels"
@@ -405,7 +415,9 @@ of the block (e.g. settings=single_1: programs hidden-single_1, crssm-single_1,
 concat-single_1); slices run one after another into one out= add up to the block;
 programs= keeps only the named programs of the block (or of the slice). infer=true then
 evaluates each crssm / concat program with the context inferred (infer.jsonl, as eval.py
-context=inferred); dreams=true (pixel blocks) then writes the dream panels of each crssm /
+context=inferred, over infer_episodes= episodes and infer_points= candidates per varied
+dim; a pixel program's inference costs episodes x candidates decoded frames per step, so
+fewer of either shorten it); dreams=true (pixel blocks) then writes the dream panels of each crssm /
 concat program's first agent trained on varied pole lengths (<program>/dreams, as dream.py
 with its defaults: 0.1 m and 1.0 m poles, each conditioned on both). The block owns env=,
 obs=, mode=, setting=, run_dir= and resume= (refused as overrides); steps= replaces a

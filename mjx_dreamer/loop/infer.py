@@ -55,6 +55,14 @@ class InferSpec(NamedTuple):
     estimate: str = "mean"  # mean: posterior-weighted mean; argmax: best candidate
     warmup: int = 0  # act with the default context until this many steps are observed
     record_steps: tuple[int, ...] = RECORD_STEPS
+    chunk: int = 0  # candidates filtered at once (0: all K); fewer bound the memory
+
+
+# A pass over a chunk of candidates holds every env's decoded frame per candidate, with
+# the decoder's activations about 8 f32 frames per (env, candidate) row at 64 x 64 x 3
+# (docs/benchmarks.md section 5), so chunks keep a pass under INFER_BYTES.
+INFER_BYTES = 8 << 30
+_BYTES_PER_PIXEL = 4 * 8
 
 
 def check_spec(spec: InferSpec) -> InferSpec:
@@ -67,7 +75,18 @@ def check_spec(spec: InferSpec) -> InferSpec:
         raise ValueError(f"infer_estimate must be mean|argmax, got {spec.estimate!r}")
     if spec.warmup < 0:
         raise ValueError(f"infer_warmup must be >= 0, got {spec.warmup}")
+    if spec.chunk < 0:
+        raise ValueError(f"infer_chunk must be >= 0, got {spec.chunk}")
     return spec
+
+
+def fitting_chunk(rows: int, candidates: int, image_shape: tuple[int, ...]) -> int:
+    """Candidates per pass [1, candidates] so that rows envs (all agents) x chunk decoded
+    frames of image_shape stay under INFER_BYTES; all of them without images."""
+    per_candidate = rows * int(np.prod(image_shape)) * _BYTES_PER_PIXEL
+    if not image_shape or per_candidate == 0:
+        return candidates
+    return int(np.clip(INFER_BYTES // per_candidate, 1, candidates))
 
 
 def candidate_grid(space, dims: tuple[int, ...], points: int) -> np.ndarray:
@@ -183,9 +202,13 @@ def make_inference(wm: WorldModel, spec: InferSpec) -> Inference:
             evidence = sum(v for k, v in lp.items() if k != "kl") - lp["kl"]
             return jax.tree.map(jax.lax.stop_gradient, post), evidence
 
-        latent, evidence = jax.vmap(one)(
-            carry.latent, candidates
-        )  # [K, N, ...], [K, N]
+        K = candidates.shape[0]
+        if 0 < spec.chunk < K:  # sequential chunks of candidates, each vmapped
+            latent, evidence = jax.lax.map(
+                lambda a: one(*a), (carry.latent, candidates), batch_size=spec.chunk
+            )
+        else:
+            latent, evidence = jax.vmap(one)(carry.latent, candidates)  # [K, N, ...]
         score, steps = accumulate(
             carry.score, carry.steps, evidence.T, is_first, spec.forget
         )

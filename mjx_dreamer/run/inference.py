@@ -16,6 +16,7 @@ import warnings
 import jax
 import numpy as np
 
+from envs.render import SIZE
 from mjx_dreamer.loop import infer, sharding
 from mjx_dreamer.loop.evaluate import make_evaluate
 from mjx_dreamer.run import files, lock, rundir
@@ -82,6 +83,10 @@ def _evaluate_inferred(run_dir, episodes, deterministic, seed, spec) -> dict:
     space = env.contexts
     grid, grid_index = grid_indexer(space)
     cands = infer.agent_candidates(space, [s.setting for s in specs], spec.points)
+    if spec.chunk == 0:  # as many candidates per pass as fit (loop/infer.py)
+        rows = len(specs) * grid.shape[0] * episodes
+        image = (SIZE, SIZE, 3) if cfg.env.obs == "pixels" else ()
+        spec = spec._replace(chunk=infer.fitting_chunk(rows, cands.shape[1], image))
     contexts = np.broadcast_to(grid, (len(specs), *grid.shape))
     keys = jax.random.split(jax.random.PRNGKey(seed), len(specs))
     fallback = space.normalize(np.asarray(space.defaults, np.float32))
@@ -129,6 +134,7 @@ def _evaluate_inferred(run_dir, episodes, deterministic, seed, spec) -> dict:
         "contexts": contexts.shape[1],
         "episodes": episodes,
         "candidates": int(cands.shape[1]),
+        "chunk": spec.chunk,
         "seconds": seconds,
         "rows": len(rows),
     }
