@@ -58,9 +58,9 @@ class InferSpec(NamedTuple):
     chunk: int = 0  # candidates filtered at once (0: all K); fewer bound the memory
 
 
-# A pass over a chunk of candidates holds every env's decoded frame per candidate, with
-# the decoder's activations about 8 f32 frames per (env, candidate) row at 64 x 64 x 3
-# (docs/benchmarks.md section 5), so chunks keep a pass under INFER_BYTES.
+# A pass over a chunk of candidates holds every env's decoded frame per candidate: with
+# the decoder's activations about 6.4 f32 frames per (env, candidate) row at 64 x 64 x 3
+# (docs/benchmarks.md section 5). 8 are budgeted, and chunks keep a pass under INFER_BYTES.
 INFER_BYTES = 8 << 30
 _BYTES_PER_PIXEL = 4 * 8
 
