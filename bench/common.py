@@ -59,6 +59,21 @@ def with_ratios(rows: list[dict], peak: tuple | None) -> list[dict]:
     return rows
 
 
+def wait_for_peers(barrier: str, timeout: float = 3600.0, poll: float = 0.2) -> None:
+    """barrier 'PEERS:DIR': mark this process ready in DIR, then return once PEERS
+    processes are (TimeoutError after timeout seconds)."""
+    import time
+
+    peers, _, folder = barrier.partition(":")
+    os.makedirs(folder, exist_ok=True)
+    open(os.path.join(folder, f"ready-{os.getpid()}"), "w").close()
+    t_end = time.time() + timeout
+    while sum(n.startswith("ready-") for n in os.listdir(folder)) < int(peers):
+        if time.time() > t_end:
+            raise TimeoutError(f"fewer than {peers} processes ready in {folder}")
+        time.sleep(poll)
+
+
 def defaults_then(defaults: list[str], overrides: list[str]) -> list[str]:
     """A script's default config keys, less those the command line sets, then the
     command line (the config refuses a key given twice)."""

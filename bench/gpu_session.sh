@@ -2,8 +2,9 @@
 # On a GPU host without network access: install the wheels in .whl/, then run the named
 # steps, writing to $OUT.
 # usage: bash bench/gpu_session.sh <commit> step [step ...]   (wheels: bash bench/wheels.sh, copied along in .whl/)
-#   steps: envs train trainbf16 profile trainw eval pixels cartpole:<secs>
+#   steps: envs train trainbf16 profile trainw eval pixels share cartpole:<secs>
 #          (pixels: the CartPole-pixels study update at 1, 10, 30 agents; each row is written as it ends)
+#          share  (2 model=study CartPole programs of 30 agents at once against one alone: bench/share.py)
 #          ab:<suffix>:<override+override...>  (1 and 40 agents, 2 timed chunks, no FLOP count)
 #          abw:<suffix>:<override+...>  (the same on Walker, 1 then 40 agents, up to 220 + 330 s)
 #          old:<suffix>:<override+...>  (the same, from an older tree copied into .old/)
@@ -37,6 +38,9 @@ for step in "$@"; do
     pixels) timeout 450 python3 -m bench.train --agents 1,10,30 --chunks 2 --no-flops --suffix=-pixels-study \
             --out "$OUT" env=cartpole obs=pixels model=study model.compute_dtype=bfloat16 model.scan_unroll=4 \
             train.chunk_iters=40 train.prefill=64 ;;
+    share) timeout 500 python3 -m bench.share --procs 1,2 --agents 30 --chunks 3 --suffix=-study-30 \
+            --out "$OUT" env=cartpole model=study model.compute_dtype=bfloat16 model.scan_unroll=4 \
+            train.chunk_iters=40 ;;
     eval) timeout 200 python3 -m bench.eval --env walker --agents 1,10 --episodes 50 --out "$OUT" ;;
     ab:*) IFS=: read -r _ suf ovr <<<"$step"
       timeout 200 python3 -m bench.train --agents 1,40 --chunks 2 --no-flops \

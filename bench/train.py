@@ -29,6 +29,7 @@ from bench.common import (  # noqa: E402
     defaults_then,
     parse_options,
     refusing_bad_input,
+    wait_for_peers,
     with_ratios,
     write_result,
 )
@@ -70,7 +71,12 @@ def update_flops(program, runner, cfg) -> float | None:
 
 
 def measure(
-    base: C.Config, agents: int, chunks: int, devices: int, flops: bool = True
+    base: C.Config,
+    agents: int,
+    chunks: int,
+    devices: int,
+    flops: bool = True,
+    barrier: str = "",
 ) -> dict:
     cfg = dataclasses.replace(
         base, seeds=tuple(range(agents)), progress=False, devices=devices
@@ -87,6 +93,8 @@ def measure(
     jax.block_until_ready(m)
     compile_s = time.time() - t0
     print(f"[{agents} agents] first chunk (compile) {compile_s:.1f} s", flush=True)
+    if barrier:  # bench/share.py: every process times its chunks at the same time
+        wait_for_peers(barrier)
     t0 = time.time()
     for _ in range(chunks):
         runner, m = program.train_chunk(runner)
@@ -124,6 +132,9 @@ class Options:
     flops: bool = opt(
         True, "count one update's FLOPs (a CPU compile of it; --no-flops skips)"
     )
+    barrier: str = opt(
+        "", "PEERS:DIR: after compiling, wait until PEERS processes are ready in DIR"
+    )
 
 
 def main() -> None:
@@ -137,7 +148,9 @@ def main() -> None:
     rows = []
     for d in args.devices.split(","):
         for g in args.agents.split(","):
-            rows.append(measure(base, int(g), args.chunks, int(d), args.flops))
+            rows.append(
+                measure(base, int(g), args.chunks, int(d), args.flops, args.barrier)
+            )
             # Written after every row: a run cut short keeps the rows it finished.
             path = write_result(
                 args.out,

@@ -409,3 +409,31 @@ def test_bench_rows_get_wall_ratios_and_peak_fractions_from_the_first_row():
     assert unknown["tflops"] == 10.0 and "fraction_of_bf16_peak" not in unknown
     none = with_ratios([dict(later)], (1.0, 1.0, 1.0))[0]
     assert "tflops" not in none and none["wall_ratio_vs_1"] == 1.0
+
+
+def test_bench_share_speedup_is_against_running_one_after_the_other(tmp_path):
+    """bench/share.py: k processes at once against k x one alone; its barrier returns
+    only once the given number of processes is ready."""
+    sys.path.insert(0, ROOT)
+    from bench.common import wait_for_peers
+    from bench.share import summarize
+
+    base = {"agents": 10, "updates_per_chunk": 50}
+    rows = summarize(
+        [
+            {**base, "procs": 1, "chunk_seconds": [2.0]},
+            {
+                **base,
+                "procs": 2,
+                "chunk_seconds": [3.0, 5.0],
+            },  # mean 4 = 2 x 2: no gain
+            {**base, "procs": 3, "chunk_seconds": [3.0, 3.0, 3.0]},
+        ]
+    )
+    assert [r["speedup_vs_sequential"] for r in rows] == [1.0, 1.0, 2.0]
+    assert rows[1]["updates_per_s_total"] == 500 / 3 + 500 / 5
+    folder = tmp_path / "barrier"
+    with pytest.raises(TimeoutError, match="fewer than 2"):
+        wait_for_peers(f"2:{folder}", timeout=0.3, poll=0.05)
+    (folder / "ready-other").touch()  # a second process
+    wait_for_peers(f"2:{folder}", timeout=0.3, poll=0.05)
