@@ -289,3 +289,42 @@ def test_a_pixel_program_is_trained_evaluated_inferred_and_dreamed(tmp_path):
     assert pngs and pngs == sorted(p.name for p in (run / "dreams").glob("*.png"))
     assert (kept / "dreams" / "dreams.json").exists()
     assert not list((kept / "dreams").glob("*.gif"))
+
+
+def test_a_failed_extra_is_recorded_and_the_next_one_still_runs(tmp_path, monkeypatch):
+    """Inference out of device memory: dreams still run, study.json says why, the block
+    ends with exit 1 naming it, and a rerun retries only what failed."""
+    from mjx_dreamer.analysis import dreams
+    from mjx_dreamer.run import inference
+
+    d = tmp_path / "crssm-dual"
+    d.mkdir()
+    cfg = C.parse(["env=cartpole", "obs=pixels", "mode=crssm", "setting=dual"])
+    json.dump(C.to_dict(cfg), open(d / "config.json", "w"))
+    opts, _ = study.parse(["block=cartpole-pixels", "infer=true", "dreams=true"])
+    (p,) = study.programs(study.BLOCKS["cartpole-pixels"], "dual", "crssm")
+
+    def out_of_memory(*a, **k):
+        raise RuntimeError("RESOURCE_EXHAUSTED: Out of memory allocating 98 GiB\ntrace")
+
+    def dream_run(run_dir, agent, out):
+        os.makedirs(out)
+        json.dump({}, open(os.path.join(out, "dreams.json"), "w"))
+        return {"out": out, "setting": "dual", "seed": 0, "checkpoint_step": 9}
+
+    monkeypatch.setattr(inference, "evaluate_inferred", out_of_memory)
+    monkeypatch.setattr(dreams, "dream_run", dream_run)
+    rec = {}
+    assert study._extras(opts, p, str(d), rec) == ["infer", "dreams"]
+    assert (
+        "Out of memory allocating 98 GiB trace" == rec["infer_error"].split(": ", 1)[1]
+    )
+    assert rec["dreams"]["agent"] == 0 and (d / "dreams" / "dreams.json").exists()
+    with pytest.raises(ValueError, match="crssm-dual infer failed"):
+        study._raise_failed(["crssm-dual infer"], "study.json")
+    study._raise_failed([], "study.json")  # nothing failed: no error
+
+    info = {"episodes": 2, "candidates": 25, "chunk": 25}
+    monkeypatch.setattr(inference, "evaluate_inferred", lambda *a, **k: info)
+    assert study._extras(opts, p, str(d), rec) == ["infer"]  # the dreams exist
+    assert "infer_error" not in rec and rec["infer"] == info

@@ -234,6 +234,7 @@ def _run_block(opts: StudyOptions, overrides: list[str]) -> dict:
     evaluated = lambda n: os.path.exists(os.path.join(out, n, evaluation.EVAL_FILE))
     # Random baselines once per block: the first program evaluated in it gets them.
     have_random = any(map(evaluated, os.listdir(out)))
+    failed: list[str] = []  # extras that failed; the block goes on without them
     for p in _selected(opts):
         d = os.path.join(out, p.name)
         rec = log["programs"].setdefault(p.name, {})
@@ -270,8 +271,9 @@ def _run_block(opts: StudyOptions, overrides: list[str]) -> dict:
             print(
                 f"[study] {p.name}: {t1 - t0:.0f} s train, {time.time() - t1:.0f} s eval"
             )
-        if _extras(opts, p, d, rec):
+        if ran := _extras(opts, p, d, rec):
             _write_json(log_path, log)
+        failed += [f"{p.name} {n}" for n in ran if f"{n}_error" in rec]
         if opts.keep:
             keep(d, os.path.join(opts.keep, p.name))
             keep_dreams(d, os.path.join(opts.keep, p.name))
@@ -285,55 +287,81 @@ def _run_block(opts: StudyOptions, overrides: list[str]) -> dict:
     except ImportError as e:
         cmd = f"python eval.py report {' '.join(dirs)} expert={b.expert} out={rep}"
         print(f"[study] no report here ({e}); where it can run: {cmd}")
+        _raise_failed(failed, log_path)
         return log
     if report_cli.main([*dirs, f"expert={b.expert}", f"out={rep}"]) != 0:
         raise ValueError(f"the report refused the runs in {out} (its error is above)")
     if opts.keep:
         keep(out, opts.keep, ("study.json",))
         shutil.copytree(rep, os.path.join(opts.keep, "report"), dirs_exist_ok=True)
+    _raise_failed(failed, log_path)
     return log
 
 
-def _extras(opts: StudyOptions, p: Program, d: str, rec: dict) -> bool:
+def _raise_failed(failed: list[str], log_path: str) -> None:
+    """ValueError (exit 1) naming the extras that failed, once the block has finished."""
+    if failed:
+        raise ValueError(
+            f"{', '.join(failed)} failed (why: study.json's *_error; rerunning the "
+            f"command retries them): {log_path}"
+        )
+
+
+def _extras(opts: StudyOptions, p: Program, d: str, rec: dict) -> list[str]:
     """After evaluation, as asked: the context inferred (infer=true) and the dream panels
     (dreams=true, pixel programs) of a program whose agents read the context; each step
-    is skipped when its file exists. True if anything ran."""
+    is skipped when its file exists. A step that fails (e.g. out of device memory) is
+    recorded in rec and the next goes on. -> the steps that ran or failed."""
     from mjx_dreamer.agent.context import READS_CONTEXT
+    from mjx_dreamer.run import inference
+
+    if p.mode not in READS_CONTEXT:
+        return []
+    steps = []
+    if opts.infer and not os.path.exists(os.path.join(d, inference.INFER_FILE)):
+        steps.append(("infer", lambda: _infer(opts, p, d, rec)))
+    pixels = BLOCKS[opts.block].obs == "pixels"
+    if opts.dreams and pixels and not os.path.exists(os.path.join(d, DREAMS_JSON)):
+        steps.append(("dreams", lambda: _dreams(p, d, rec)))
+    for name, step in steps:
+        rec.pop(f"{name}_error", None)
+        try:
+            step()
+        except (RuntimeError, ValueError, MemoryError) as e:
+            why = " ".join(str(e).split())[:300]
+            rec[f"{name}_error"] = why
+            print(f"[study] {p.name}: {name} failed: {why}", flush=True)
+    return [name for name, _ in steps]
+
+
+def _infer(opts: StudyOptions, p: Program, d: str, rec: dict) -> None:
     from mjx_dreamer.loop import infer
     from mjx_dreamer.run import inference
 
-    ran = False
-    if p.mode not in READS_CONTEXT:
-        return ran
-    if opts.infer and not os.path.exists(os.path.join(d, inference.INFER_FILE)):
-        t0 = time.time()
-        episodes = opts.infer_episodes or opts.episodes
-        spec = infer.InferSpec(points=opts.infer_points)
-        info = inference.evaluate_inferred(d, episodes=episodes, spec=spec)
-        rec["infer_seconds"] = time.time() - t0
-        rec["infer"] = {k: info[k] for k in ("episodes", "candidates", "chunk")}
-        print(f"[study] {p.name}: context inferred ({info['candidates']} candidates)")
-        ran = True
-    pixels = BLOCKS[opts.block].obs == "pixels"
-    dreams_json = os.path.join(d, DREAMS, "dreams.json")
-    if opts.dreams and pixels and not os.path.exists(dreams_json):
-        from mjx_dreamer.analysis import dreams
+    t0 = time.time()
+    episodes = opts.infer_episodes or opts.episodes
+    spec = infer.InferSpec(points=opts.infer_points)
+    info = inference.evaluate_inferred(d, episodes=episodes, spec=spec)
+    rec["infer_seconds"] = time.time() - t0
+    rec["infer"] = {k: info[k] for k in ("episodes", "candidates", "chunk")}
+    print(f"[study] {p.name}: context inferred ({info['candidates']} candidates)")
 
-        t0 = time.time()
-        agent = dream_agent(
-            C.from_dict(json.load(open(os.path.join(d, "config.json"))))
-        )
-        summary = dreams.dream_run(d, agent=agent, out=os.path.join(d, DREAMS))
-        rec["dreams"] = {"agent": agent, "seconds": time.time() - t0}
-        rec["dreams"] |= {k: summary[k] for k in ("setting", "seed", "checkpoint_step")}
-        print(f"[study] {p.name}: dreams of agent {agent} -> {summary['out']}")
-        ran = True
-    return ran
+
+def _dreams(p: Program, d: str, rec: dict) -> None:
+    from mjx_dreamer.analysis import dreams
+
+    t0 = time.time()
+    agent = dream_agent(C.from_dict(json.load(open(os.path.join(d, "config.json")))))
+    summary = dreams.dream_run(d, agent=agent, out=os.path.join(d, DREAMS))
+    rec["dreams"] = {"agent": agent, "seconds": time.time() - t0}
+    rec["dreams"] |= {k: summary[k] for k in ("setting", "seed", "checkpoint_step")}
+    print(f"[study] {p.name}: dreams of agent {agent} -> {summary['out']}")
 
 
 DREAMS = (
     "dreams"  # a program's dream panels (dream.py's defaults: 0.1 m and 1.0 m poles)
 )
+DREAMS_JSON = os.path.join(DREAMS, "dreams.json")
 
 
 def dream_agent(cfg: C.Config) -> int:
@@ -419,7 +447,9 @@ context=inferred, over infer_episodes= episodes and infer_points= candidates per
 dim; a pixel program's inference costs episodes x candidates decoded frames per step, so
 fewer of either shorten it); dreams=true (pixel blocks) then writes the dream panels of each crssm /
 concat program's first agent trained on varied pole lengths (<program>/dreams, as dream.py
-with its defaults: 0.1 m and 1.0 m poles, each conditioned on both). The block owns env=,
+with its defaults: 0.1 m and 1.0 m poles, each conditioned on both). A step of these that
+fails (e.g. out of device memory) is recorded in study.json (<step>_error) and the block
+goes on; the command then exits 1 naming it, and a rerun retries it. The block owns env=,
 obs=, mode=, setting=, run_dir= and resume= (refused as overrides); steps= replaces a
 block's own budget (the Walker block's 100k).
 """
