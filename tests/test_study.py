@@ -12,6 +12,7 @@ from mjx_dreamer import config as C
 from mjx_dreamer.agent.context import method
 from mjx_dreamer.cli import dream as dream_cli
 from mjx_dreamer.cli import study
+from mjx_dreamer.cli import study_extras as extras
 from mjx_dreamer.config import specs
 from mjx_dreamer.run import files
 
@@ -174,10 +175,12 @@ def test_a_second_seed_set_uses_labels_no_other_set_uses():
 
 def test_dreams_show_the_first_agent_trained_on_varied_pole_lengths():
     parse = lambda *a: C.parse(["env=cartpole", "obs=pixels", "mode=crssm", *a])
-    assert study.dream_agent(parse("setting=single_0,single_1,dual", "seeds=0,42")) == 2
-    assert study.dream_agent(parse("setting=dual", "seeds=0,42")) == 0
-    assert study.dream_agent(parse("setting=single_0,dual", "seeds=0,42")) == 2
-    assert study.dream_agent(parse("setting=single_0", "seeds=0")) == 0
+    assert (
+        extras.dream_agent(parse("setting=single_0,single_1,dual", "seeds=0,42")) == 2
+    )
+    assert extras.dream_agent(parse("setting=dual", "seeds=0,42")) == 0
+    assert extras.dream_agent(parse("setting=single_0,dual", "seeds=0,42")) == 2
+    assert extras.dream_agent(parse("setting=single_0", "seeds=0")) == 0
 
 
 @pytest.mark.slow
@@ -315,7 +318,7 @@ def test_a_failed_extra_is_recorded_and_the_next_one_still_runs(tmp_path, monkey
     monkeypatch.setattr(inference, "evaluate_inferred", out_of_memory)
     monkeypatch.setattr(dreams, "dream_run", dream_run)
     rec = {}
-    assert study._extras(opts, p, str(d), rec) == ["infer", "dreams"]
+    assert extras.run_extras(opts, p, str(d), rec, True) == ["infer", "dreams"]
     assert (
         "Out of memory allocating 98 GiB trace" == rec["infer_error"].split(": ", 1)[1]
     )
@@ -326,5 +329,7 @@ def test_a_failed_extra_is_recorded_and_the_next_one_still_runs(tmp_path, monkey
 
     info = {"episodes": 2, "candidates": 25, "chunk": 25}
     monkeypatch.setattr(inference, "evaluate_inferred", lambda *a, **k: info)
-    assert study._extras(opts, p, str(d), rec) == ["infer"]  # the dreams exist
+    assert extras.run_extras(opts, p, str(d), rec, True) == [
+        "infer"
+    ]  # the dreams exist
     assert "infer_error" not in rec and rec["infer"] == info
