@@ -9,6 +9,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from typing import NoReturn
 
 from mjx_dreamer.config import options
@@ -62,8 +63,6 @@ def with_ratios(rows: list[dict], peak: tuple | None) -> list[dict]:
 def wait_for_peers(barrier: str, timeout: float = 3600.0, poll: float = 0.2) -> None:
     """barrier 'PEERS:DIR': mark this process ready in DIR, then return once PEERS
     processes are (TimeoutError after timeout seconds)."""
-    import time
-
     peers, _, folder = barrier.partition(":")
     os.makedirs(folder, exist_ok=True)
     open(os.path.join(folder, f"ready-{os.getpid()}"), "w").close()

@@ -42,21 +42,22 @@ class Options:
 def summarize(rows: list[dict]) -> list[dict]:
     """Rows {procs, chunk_seconds: [per process]} -> with mean seconds, total updates/s
     and speedup over running the processes one after the other (the procs=1 row's)."""
-    one = next((r for r in rows if r["procs"] == 1), None)
     for r in rows:
-        t = sum(r["chunk_seconds"]) / len(r["chunk_seconds"])
-        r["mean_chunk_seconds"] = t
+        r["mean_chunk_seconds"] = sum(r["chunk_seconds"]) / len(r["chunk_seconds"])
         r["updates_per_s_total"] = sum(
             r["updates_per_chunk"] * r["agents"] / s for s in r["chunk_seconds"]
         )
-        if one is not None:
-            t1 = sum(one["chunk_seconds"]) / len(one["chunk_seconds"])
-            r["speedup_vs_sequential"] = r["procs"] * t1 / t
+    one = next((r for r in rows if r["procs"] == 1), None)
+    if one is not None:
+        for r in rows:
+            speedup = r["procs"] * one["mean_chunk_seconds"] / r["mean_chunk_seconds"]
+            r["speedup_vs_sequential"] = speedup
     return rows
 
 
-def run_together(k: int, opts: Options, overrides: list[str]) -> dict:
-    """Start k bench.train processes, wait for all -> {procs, chunk_seconds, ...}."""
+def run_together(k: int, opts: Options, overrides: list[str]):
+    """Start k bench.train processes, wait for all -> ({procs, chunk_seconds, ...}, the
+    device they ran on)."""
     tmp = tempfile.mkdtemp(prefix="share-")
     env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")  # k share the memory
     procs = []
@@ -81,7 +82,10 @@ def run_together(k: int, opts: Options, overrides: list[str]) -> dict:
             sys.exit(f"error: process {i} of {k} failed (exit {p.returncode}): {tail}")
         records.append(json.load(open(files[0])))
     first = records[0]["rows"][0]
-    return {
+    device = SimpleNamespace(
+        device_kind=records[0]["device"], platform=records[0]["platform"]
+    )
+    row = {
         "procs": k,
         "agents": opts.agents,
         "updates_per_chunk": first["updates_per_chunk"],
@@ -89,10 +93,8 @@ def run_together(k: int, opts: Options, overrides: list[str]) -> dict:
         "first_chunk_seconds": [r["rows"][0]["first_chunk_seconds"] for r in records],
         "peak_memory_gib": [r["rows"][0]["peak_memory_gib"] for r in records],
         "wall_seconds": wall,
-        "device": SimpleNamespace(
-            device_kind=records[0]["device"], platform=records[0]["platform"]
-        ),
     }
+    return row, device
 
 
 def main() -> None:
@@ -103,8 +105,8 @@ def main() -> None:
         counts = [1, *counts]  # the speedup is against one process alone
     rows, path = [], ""
     for k in counts:
-        rows.append(run_together(k, opts, overrides))
-        device = rows[-1].pop("device")
+        row, device = run_together(k, opts, overrides)
+        rows.append(row)
         path = write_result(
             opts.out,
             f"share{opts.suffix}",

@@ -422,11 +422,8 @@ def test_bench_share_speedup_is_against_running_one_after_the_other(tmp_path):
     rows = summarize(
         [
             {**base, "procs": 1, "chunk_seconds": [2.0]},
-            {
-                **base,
-                "procs": 2,
-                "chunk_seconds": [3.0, 5.0],
-            },  # mean 4 = 2 x 2: no gain
+            # mean 4 = 2 x 2: no gain
+            {**base, "procs": 2, "chunk_seconds": [3.0, 5.0]},
             {**base, "procs": 3, "chunk_seconds": [3.0, 3.0, 3.0]},
         ]
     )
