@@ -280,23 +280,30 @@ def _run_block(opts: StudyOptions, overrides: list[str]) -> dict:
             extras.keep_dreams(d, os.path.join(opts.keep, p.name))
             keep(out, opts.keep, ("study.json",))
     # The report covers every evaluated program in out (slices run earlier too).
-    dirs = [os.path.join(out, n) for n in sorted(os.listdir(out)) if evaluated(n)]
+    _report(
+        opts, [os.path.join(out, n) for n in sorted(os.listdir(out)) if evaluated(n)]
+    )
+    _raise_failed(failed, log_path)
+    return log
+
+
+def _report(opts: StudyOptions, dirs: list[str]) -> None:
+    """<out>/report over the evaluated program dirs (kept with keep=), where the
+    report's libraries are installed; else the command that makes it elsewhere."""
+    out, expert = opts.out, BLOCKS[opts.block].expert
     rep = os.path.join(out, "report")
     try:  # an offline GPU host may lack the report's libraries (rliable, matplotlib)
         from mjx_dreamer.analysis import report  # noqa: F401
         from mjx_dreamer.cli import report as report_cli
     except ImportError as e:
-        cmd = f"python eval.py report {' '.join(dirs)} expert={b.expert} out={rep}"
+        cmd = f"python eval.py report {' '.join(dirs)} expert={expert} out={rep}"
         print(f"[study] no report here ({e}); where it can run: {cmd}")
-        _raise_failed(failed, log_path)
-        return log
-    if report_cli.main([*dirs, f"expert={b.expert}", f"out={rep}"]) != 0:
+        return
+    if report_cli.main([*dirs, f"expert={expert}", f"out={rep}"]) != 0:
         raise ValueError(f"the report refused the runs in {out} (its error is above)")
     if opts.keep:
         keep(out, opts.keep, ("study.json",))
         shutil.copytree(rep, os.path.join(opts.keep, "report"), dirs_exist_ok=True)
-    _raise_failed(failed, log_path)
-    return log
 
 
 def _raise_failed(failed: list[str], log_path: str) -> None:
