@@ -45,26 +45,31 @@ from mjx_dreamer.run.agents import training_pools  # noqa: E402
 PEAK_TFLOPS = {"H100": (989.0, 495.0, 67.0), "H200": (989.0, 495.0, 67.0)}
 
 
-def update_flops(program, runner, cfg) -> float | None:
-    """XLA's FLOP count of one agent update (batch B x T); `runner` may be abstract."""
-    # Only shapes are needed. Counted on the CPU backend, whose cost analysis counts a
-    # scan body once (not per step): an undercount (docs/benchmarks.md, FLOP counts;
-    # `bench/xla_profile.py --flops` multiplies bodies by their trip counts). The GPU
-    # backend's analysis undercounts further (87.6 GFLOP for the paper update).
+def compiled_update(program, runner, cfg):
+    """One agent's update (batch B x T) compiled for the CPU; `runner` may be abstract."""
     one = lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype)
     state, replay = jax.tree.map(one, runner.agent), jax.tree.map(one, runner.replay)
     key = jax.eval_shape(lambda: jax.random.PRNGKey(0))
     t = cfg.train
     batch = jax.eval_shape(lambda r, k: rb.sample(r, k, t.batch, t.length), replay, key)
     args = (state, batch, key)
-    count = lambda a: jax.jit(program.agent.update).lower(*a).compile().cost_analysis()
+    compile_ = lambda a: jax.jit(program.agent.update).lower(*a).compile()
     cpu = jax.sharding.SingleDeviceSharding(jax.devices("cpu")[0])
     on_cpu = lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=cpu)
     try:
-        cost = count(jax.tree.map(on_cpu, args))
-    except Exception as e:  # e.g. constants committed to the GPU: count there instead
-        print(f"warning: FLOPs counted on {jax.default_backend()} ({e})"[:300])
-        cost = count(args)
+        return compile_(jax.tree.map(on_cpu, args))
+    except Exception as e:  # e.g. constants committed to the GPU: compile there instead
+        print(f"warning: update compiled on {jax.default_backend()} ({e})"[:300])
+        return compile_(args)
+
+
+def update_flops(program, runner, cfg) -> float | None:
+    """XLA's FLOP count of one agent update (batch B x T); `runner` may be abstract."""
+    # Counted on the CPU backend, whose cost analysis counts a scan body once (not per
+    # step): an undercount (docs/benchmarks.md, FLOP counts; bench/flops.py multiplies
+    # bodies by their trip counts). The GPU backend's analysis undercounts further
+    # (87.6 GFLOP for the paper update).
+    cost = compiled_update(program, runner, cfg).cost_analysis()
     if isinstance(cost, list):
         cost = cost[0]
     return float(cost.get("flops", 0.0)) if cost else None

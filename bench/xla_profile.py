@@ -129,13 +129,18 @@ def hlo_index(dump: str) -> dict[str, tuple[str, str, float]]:
 
 
 def static_flops(dump: str) -> float:
-    """Dot FLOPs of one execution of the largest module, while bodies times trip count.
+    """module_flops of the largest optimized module in an --xla_dump_to folder."""
+    files = glob.glob(os.path.join(dump, "*after_optimizations.txt"))
+    return module_flops(open(max(files, key=os.path.getsize)).read())
+
+
+def module_flops(text: str) -> float:
+    """Dot and convolution FLOPs of one execution of an optimized HLO module's text,
+    while bodies times trip count.
 
     The trip count is XLA's known_trip_count where given (jax 0.10), else the largest
     integer constant of the loop condition (the scan length; jax 0.4.13 dumps).
     """
-    files = glob.glob(os.path.join(dump, "*after_optimizations.txt"))
-    text = open(max(files, key=os.path.getsize)).read()
     inst = re.compile(
         r"\s*(?:ROOT )?%?([\w.\-]+) = (\w+)\[([\d,]*)\]\S* ([\w\-]+)\((.*)"
     )
@@ -181,6 +186,8 @@ def static_flops(dump: str) -> float:
                 for d in con.group(1).split(",") if con and con.group(1) else []:
                     k *= shapes.get(lhs, [1] * (int(d) + 1))[int(d)]
                 f += 2.0 * k * max(1, _prod(shapes.get(name, [])))
+            elif op == "convolution":
+                f += _conv_flops(rest, shapes, shapes.get(name, []))
             elif op == "while":
                 body = re.search(r"body=%?([\w.\-]+)", rest).group(1)
                 if body not in seen:
@@ -200,6 +207,23 @@ def static_flops(dump: str) -> float:
 
     entry = re.search(r"^ENTRY %?([\w.\-]+)", text, re.M).group(1)
     return total(entry)
+
+
+def _conv_flops(rest: str, shapes: dict, out: list) -> float:
+    """2 x output elements x the kernel's multiply-adds per output (its size over 'o').
+
+    An input dilated by lhs_dilate (a strided convolution's input gradient) holds zeros
+    between its entries; the multiply-adds with them are not counted.
+    """
+    rhs = re.findall(r"%?([\w.\-]+)", rest.split(")")[0])[1]
+    labels = re.search(r"dim_labels=\w+_(\w+)->", rest).group(1)
+    if "batch_group_count" in rest:  # not emitted for our models; fail loudly if it is
+        raise ValueError(f"convolution with batch_group_count: {rest[:120]}")
+    kernel = shapes.get(rhs, [])
+    per_out = _prod(kernel) / max(1, kernel[labels.index("o")]) if kernel else 0
+    dil = re.search(r"lhs_dilate=([\dx]+)", rest)
+    zeros = _prod(int(d) for d in dil.group(1).split("x")) if dil else 1
+    return 2.0 * _prod(out) * per_out / zeros
 
 
 def _uncomment(line: str) -> str:
@@ -225,7 +249,7 @@ def kind_of(name: str) -> str:
 
 @dataclasses.dataclass(frozen=True)
 class Options:
-    flops: str = opt("", "HLO dump: print static dot FLOPs")
+    flops: str = opt("", "HLO dump: print static dot and convolution FLOPs")
     hlo: str = opt("", "an --xla_dump_to folder: ops by source line, fusions by root")
     top: int = opt(25, "rows of each table")
     json: str = opt("", "also write the tables to this JSON file")
@@ -238,7 +262,9 @@ def main() -> None:
     args = got.options
     trace = got.words[0] if got.words else ""
     if args.flops:
-        print(f"{static_flops(args.flops) / 1e9:.1f} GFLOP in dots per execution")
+        print(
+            f"{static_flops(args.flops) / 1e9:.1f} GFLOP in dots and convolutions per execution"
+        )
         if not trace:
             return
     found = glob.glob(os.path.join(trace, "**", "*.xplane.pb"), recursive=True)

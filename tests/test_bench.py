@@ -1,0 +1,33 @@
+"""bench/ helpers that the benchmark tables rest on."""
+
+import jax
+import jax.numpy as jnp
+
+
+def _conv(x, k):
+    dims = ("NHWC", "HWIO", "NHWC")
+    return jax.lax.conv_general_dilated(x, k, (2, 2), "SAME", dimension_numbers=dims)
+
+
+def test_module_flops_counts_scan_trips_convolutions_and_not_dilation_zeros():
+    """bench/xla_profile.module_flops on an optimized module: a dot inside a 5-step
+    scan counts 5 times, a strided convolution 2 x outputs x kernel taps x inputs, and
+    its input gradient (a convolution over an input dilated by the stride) as many
+    multiply-adds as the forward, not the 4x that the inserted zeros would add."""
+    from bench.xla_profile import module_flops
+
+    x, k = jnp.ones((2, 8, 8, 3)), jnp.ones((4, 4, 3, 4))
+    h, w = jnp.ones((8, 32)), jnp.ones((32, 32))
+
+    def forward(x, k, h, w):
+        step = lambda c, _: (jnp.tanh(c @ w), None)
+        return _conv(x, k).sum() + jax.lax.scan(step, h, None, length=5)[0].sum()
+
+    input_grad = jax.grad(lambda x, k: (_conv(x, k) ** 2).sum())
+    conv = 2 * (2 * 4 * 4 * 4) * (4 * 4 * 3)  # [2, 4, 4, 4] outputs, 48 taps each
+    dots = 5 * 2 * 8 * 32 * 32
+    for fn, args, want in (
+        (forward, (x, k, h, w), conv + dots),
+        (input_grad, (x, k), 2 * conv),
+    ):
+        assert module_flops(jax.jit(fn).lower(*args).compile().as_text()) == want
