@@ -170,3 +170,25 @@ def test_replication_across_two_seed_sets():
     # One set alone: nothing to replicate.
     alone = cl.claims(sets[0][1], 100, sets=sets[:1])
     assert {r["replicated"] for r in alone} == {None}
+
+
+def test_iqm_difference_can_oppose_the_poi_and_is_marked():
+    """cRSSM loses 8 of 12 contexts to concat by 0.02 and wins 4 by 0.7: P(cRSSM >
+    concat) is about 1/3 (reversed) while IQM(cRSSM) - IQM(concat) is about +0.1 (holds);
+    claims.md marks the IQM verdict as opposing the POI's."""
+    rng = np.random.default_rng(0)
+    noise = lambda: rng.uniform(-0.005, 0.005, (5, 12))
+    x = np.where(np.arange(12) < 8, 0.48, 0.9) + noise()
+    y = np.where(np.arange(12) < 8, 0.50, 0.2) + noise()
+    region = ["E"] * 12
+    scores = {
+        "comparisons": [
+            _comparison("crssm", x, region=region),
+            _comparison("concat", y, region=region),
+        ]
+    }
+    row = _rows(scores)[("cRSSM > concat", "dual", "E")]
+    assert row["verdict"] == "reversed" and row["poi"] == pytest.approx(1 / 3, abs=0.01)
+    assert row["iqm_diff"]["verdict"] == "holds"
+    assert row["iqm_diff"]["diff"] == pytest.approx(0.1, abs=0.02)
+    assert "holds (**opposes the POI**)" in cl.claims_markdown(cl.claims(scores, 200))

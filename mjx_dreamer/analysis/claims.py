@@ -103,16 +103,19 @@ def split_sets(
     return [(name(k), select(scores, sets[k])) for k in order]
 
 
-def side(lo: float, hi: float) -> int:
-    """+1 where the interval [lo, hi] lies above 1/2, -1 below, 0 where it holds 1/2."""
-    return 1 if lo > 0.5 else -1 if hi < 0.5 else 0
+def side(lo: float, hi: float, tie: float = 0.5) -> int:
+    """+1 where the interval [lo, hi] lies above tie, -1 below, 0 where it holds tie."""
+    return 1 if lo > tie else -1 if hi < tie else 0
 
 
-def verdict(lo: float, hi: float, seed_lo: float, seed_hi: float, seeds: int) -> str:
-    """The claim's verdict from the stratified [lo, hi] and seed-level intervals."""
+def verdict(
+    lo: float, hi: float, seed_lo: float, seed_hi: float, seeds: int, tie: float = 0.5
+) -> str:
+    """The claim's verdict from the stratified [lo, hi] and seed-level intervals
+    (tie: 1/2 for P(X > Y), 0 for IQM(X) - IQM(Y))."""
     if seeds < MIN_SEEDS:
         return "too few seeds"
-    strat, by_seed = side(lo, hi), side(seed_lo, seed_hi)
+    strat, by_seed = side(lo, hi, tie), side(seed_lo, seed_hi, tie)
     if strat and strat == by_seed:
         return "holds" if strat > 0 else "reversed"
     if strat:
@@ -162,7 +165,14 @@ def compare(x, y, reps: int = 2000, seed: int = 0, truncate: bool = True) -> dic
     _, s_lo, s_hi = bs.seed_poi_ci(x, y, reps, seed)
     n = min(len(x), len(y))
     rec = dict(poi=p, lo=lo, hi=hi, seed_lo=s_lo, seed_hi=s_hi, seeds=n)
-    return rec | dict(verdict=verdict(lo, hi, s_lo, s_hi, n))
+    rec |= dict(verdict=verdict(lo, hi, s_lo, s_hi, n))
+    # The IQMs can order the methods the other way: X may win fewer seed pairs than Y
+    # but by larger margins, which the IQM counts and P(X > Y) does not.
+    d, d_lo, d_hi = bs.stratified_iqm_diff_ci(x, y, reps, seed)
+    _, ds_lo, ds_hi = bs.seed_iqm_diff_ci(x, y, reps, seed)
+    diff = dict(diff=d, lo=d_lo, hi=d_hi, seed_lo=ds_lo, seed_hi=ds_hi)
+    diff["verdict"] = verdict(d_lo, d_hi, ds_lo, ds_hi, n, tie=0.0)
+    return rec | dict(iqm_diff=diff)
 
 
 def _without(a, b, sa: dict, sb: dict, reps: int, seed: int) -> dict | None:
@@ -237,11 +247,21 @@ def claims(
     return out
 
 
-def _interval(r: dict) -> str:
+def _interval(r: dict, key: str = "poi") -> str:
     return (
-        f"{r['poi']:.2f} [{r['lo']:.2f}, {r['hi']:.2f}] "
+        f"{r[key]:.2f} [{r['lo']:.2f}, {r['hi']:.2f}] "
         f"{{{r['seed_lo']:.2f}, {r['seed_hi']:.2f}}}"
     )
+
+
+def _iqm_cells(r: dict) -> list[str]:
+    """The IQM difference and its verdict, marked where it opposes the POI's."""
+    d = r["iqm_diff"]
+    opposed = {side(r["lo"], r["hi"]), side(d["lo"], d["hi"], 0.0)} == {-1, 1}
+    return [
+        _interval(d, "diff"),
+        d["verdict"] + (" (**opposes the POI**)" if opposed else ""),
+    ]
 
 
 def _table(head: list[str], body: list[list]) -> list[str]:
@@ -268,6 +288,11 @@ Verdict: *holds* where both intervals lie above 1/2, *reversed* where both lie b
 *holds (stratified only)* / *reversed (stratified only)* where only the stratified one
 does; *unresolved* otherwise; *too few seeds* below {MIN_SEEDS} seeds.
 
+IQM(X) - IQM(Y): the difference of the two methods' IQMs over the same runs, with the
+same two bootstraps and the same rule against 0. It can oppose the POI's verdict (marked
+where the stratified intervals point opposite ways): X then wins fewer seed pairs per
+context than Y but by larger margins, which the IQM weighs and P(X > Y) does not.
+
 Outlier seeds: per method and (env-obs, setting, region), a seed whose mean score over
 the region's contexts lies more than {OUTLIER_MADS:g} scaled MADs ({MAD_SCALE} x the median
 absolute deviation) from the median of the method's per-seed means; where the MAD is 0,
@@ -282,11 +307,12 @@ def claims_markdown(rows: list[dict]) -> str:
     verdicts without outlier seeds and, with seed sets, per set and pooled."""
     body = [
         [r["claim"], f"{r['env']}-{r['obs']}", r["setting"], r["region"]]
-        + [r["seeds"], _interval(r), r["verdict"]]
+        + [r["seeds"], _interval(r), r["verdict"], *_iqm_cells(r)]
         for r in rows
     ]
     head = ["claim", "env-obs", "setting", "region", "seeds"]
     head += ["P(X > Y) [stratified] {seed-level}", "verdict"]
+    head += ["IQM(X) - IQM(Y) [stratified] {seed-level}", "IQM verdict"]
     lines = [HEADER, "## Claims", "", *_table(head, body)]
     lines += ["", "## Per-seed mean scores (outliers in bold)", ""]
     per_seed = {}
