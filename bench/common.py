@@ -49,8 +49,10 @@ def write_result(out_dir: str, name: str, device, payload: dict) -> str:
 
 def with_ratios(rows: list[dict], peak: tuple | None) -> list[dict]:
     """Rows with wall time relative to the first row, and TFLOP/s and fractions of the
-    card's peaks where the first row counted one update's FLOPs."""
-    one, f = rows[0], rows[0]["update_flops"]
+    card's peaks where the first row counted one update's FLOPs (with the scans' trip
+    counts where it has them, else XLA's cost analysis)."""
+    one = rows[0]
+    f = one.get("update_flops_trips") or one["update_flops"]
     for r in rows:
         r["wall_ratio_vs_1"] = r["chunk_seconds"] / one["chunk_seconds"]
         if f:

@@ -33,6 +33,7 @@ from bench.common import (  # noqa: E402
     with_ratios,
     write_result,
 )
+from bench.xla_profile import module_flops  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
 from mjx_dreamer.config import iters_per_chunk  # noqa: E402
 from mjx_dreamer.config.options import opt  # noqa: E402
@@ -65,11 +66,15 @@ def compiled_update(program, runner, cfg):
 
 def update_flops(program, runner, cfg) -> float | None:
     """XLA's FLOP count of one agent update (batch B x T); `runner` may be abstract."""
+    return _cost_flops(compiled_update(program, runner, cfg))
+
+
+def _cost_flops(compiled) -> float | None:
     # Counted on the CPU backend, whose cost analysis counts a scan body once (not per
-    # step): an undercount (docs/benchmarks.md, FLOP counts; bench/flops.py multiplies
+    # step): an undercount (docs/benchmarks.md, FLOP counts; module_flops multiplies
     # bodies by their trip counts). The GPU backend's analysis undercounts further
     # (87.6 GFLOP for the paper update).
-    cost = compiled_update(program, runner, cfg).cost_analysis()
+    cost = compiled.cost_analysis()
     if isinstance(cost, list):
         cost = cost[0]
     return float(cost.get("flops", 0.0)) if cost else None
@@ -80,7 +85,7 @@ def measure(
     agents: int,
     chunks: int,
     devices: int,
-    flops: bool = True,
+    count_flops: bool = True,
     barrier: str = "",
 ) -> dict:
     cfg = dataclasses.replace(
@@ -108,7 +113,10 @@ def measure(
     iters = iters_per_chunk(cfg)
     q, p = cfg.block
     updates = iters // q * p
-    flops = update_flops(program, runner, cfg) if flops and agents == 1 else None
+    flops = trips = None
+    if count_flops and agents == 1:
+        compiled = compiled_update(program, runner, cfg)
+        flops, trips = _cost_flops(compiled), module_flops(compiled.as_text())
     stats = jax.devices()[0].memory_stats() or {}  # None on a CPU
     assert np.isfinite(np.asarray(m["wm/loss"])).all()
     return {
@@ -122,6 +130,8 @@ def measure(
         "updates_per_s_total": updates * agents / dt,
         "env_steps_per_s_total": iters * cfg.env.num_envs * agents / dt,
         "update_flops": flops,
+        # Dots and convolutions with every loop body times its trip count (bench/flops.py).
+        "update_flops_trips": trips,
         # Peak device memory of the process so far (programs of fewer agents ran first).
         "peak_memory_gib": stats.get("peak_bytes_in_use", 0) / 2**30 or None,
     }
@@ -175,11 +185,13 @@ def main() -> None:
             f"{r['chunk_seconds']:>8.2f} {r['wall_ratio_vs_1']:>11.2f}"
         )
     one = rows[0]
-    if one["update_flops"]:
-        f = one["update_flops"]
+    if one["update_flops_trips"]:
+        f = one["update_flops_trips"]
         achieved = f * one["updates_per_s_per_agent"]
         print(
-            f"one update: {f / 1e9:.1f} GFLOP; 1 agent reaches {achieved / 1e12:.3f} TFLOP/s"
+            f"one update: {f / 1e9:.1f} GFLOP with the scans' trip counts "
+            f"({one['update_flops'] / 1e9:.1f} by XLA's cost analysis); "
+            f"1 agent reaches {achieved / 1e12:.3f} TFLOP/s"
         )
     print("wrote", path)
 

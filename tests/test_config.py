@@ -409,6 +409,8 @@ def test_bench_rows_get_wall_ratios_and_peak_fractions_from_the_first_row():
     assert unknown["tflops"] == 10.0 and "fraction_of_bf16_peak" not in unknown
     none = with_ratios([dict(later)], (1.0, 1.0, 1.0))[0]
     assert "tflops" not in none and none["wall_ratio_vs_1"] == 1.0
+    trips = with_ratios([dict(first, update_flops_trips=3e12)], None)[0]
+    assert trips["tflops"] == 30.0  # the trip-count FLOPs win over the cost analysis
 
 
 def test_bench_share_speedup_is_against_running_one_after_the_other(tmp_path):
