@@ -116,7 +116,10 @@ def measure(
     flops = trips = None
     if count_flops and agents == 1:
         compiled = compiled_update(program, runner, cfg)
-        flops, trips = _cost_flops(compiled), module_flops(compiled.as_text())
+        text = compiled.as_text()
+        # A GPU compile (the fallback) runs its products as library calls, not dots.
+        trips = None if "__cublas" in text else module_flops(text)
+        flops = _cost_flops(compiled)
     stats = jax.devices()[0].memory_stats() or {}  # None on a CPU
     assert np.isfinite(np.asarray(m["wm/loss"])).all()
     return {
