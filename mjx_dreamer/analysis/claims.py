@@ -257,7 +257,10 @@ def _interval(r: dict, key: str = "poi") -> str:
 def _iqm_cells(r: dict) -> list[str]:
     """The IQM difference and its verdict, marked where it opposes the POI's."""
     d = r["iqm_diff"]
-    opposed = {side(r["lo"], r["hi"]), side(d["lo"], d["hi"], 0.0)} == {-1, 1}
+    opposed = d["verdict"] != "too few seeds" and {
+        side(r["lo"], r["hi"]),
+        side(d["lo"], d["hi"], 0.0),
+    } == {-1, 1}
     return [
         _interval(d, "diff"),
         d["verdict"] + (" (**opposes the POI**)" if opposed else ""),
