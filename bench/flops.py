@@ -6,7 +6,7 @@ measured update times reach.
         --row "features:30:40.0:H200"
 
 For each labelled --config (train.py arguments), compiles one agent's update for the CPU
-from abstract shapes (bench/train.py compiled_update) and counts the dots' and
+from abstract shapes (bench/train.py one_agent_update) and counts the dots' and
 convolutions' FLOPs of the optimized module, while bodies times their trip counts
 (bench/xla_profile.py module_flops). G vmapped agents run the same products with an
 agent axis, so they do G times one agent's count. Each --measured bench/train.py JSON
@@ -29,26 +29,18 @@ sys.path.insert(0, ROOT)
 
 import jax  # noqa: E402
 
-import envs  # noqa: E402
 from bench.common import parse_options, refuse, refusing_bad_input, write_result  # noqa: E402
-from bench.train import PEAK_TFLOPS, compiled_update  # noqa: E402
+from bench.train import PEAK_TFLOPS, one_agent_update  # noqa: E402
 from bench.xla_profile import module_flops  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
 from mjx_dreamer.config.options import opt  # noqa: E402
-from mjx_dreamer.loop.train_loop import make_program  # noqa: E402
-from mjx_dreamer.run.agents import training_pools  # noqa: E402
 
 
 def agent_flops(overrides: list[str]) -> float:
     """Dot + convolution FLOPs of one agent's update under these train.py arguments."""
     with refusing_bad_input():
         cfg = C.parse(overrides)
-    cfg = dataclasses.replace(cfg, seeds=(0,), progress=False, devices=1)
-    env = envs.from_config(cfg.env)
-    program = make_program(cfg, env)
-    keys, pools = training_pools(cfg, env)
-    runner = jax.eval_shape(program.init, keys, pools)
-    return module_flops(compiled_update(program, runner, cfg).as_text())
+    return module_flops(one_agent_update(cfg).as_text())
 
 
 def measured_rows(spec: str) -> list[dict]:

@@ -24,13 +24,10 @@ sys.path.insert(0, ROOT)
 
 import jax  # noqa: E402
 
-import envs  # noqa: E402
 from bench.common import parse_options, write_result  # noqa: E402
-from bench.train import PEAK_TFLOPS, update_flops  # noqa: E402
+from bench.train import PEAK_TFLOPS, cost_flops, one_agent_update  # noqa: E402
 from mjx_dreamer import config as C  # noqa: E402
 from mjx_dreamer.config.options import opt  # noqa: E402
-from mjx_dreamer.loop.train_loop import make_program  # noqa: E402
-from mjx_dreamer.run.agents import training_pools  # noqa: E402
 
 MAIN_RUNS = 100  # (1 default + 3 settings x 3 modes) x 10 seeds, per task and modality
 EXPERT_RUNS = 21 * 5  # featurized only
@@ -39,11 +36,7 @@ EXPERT_RUNS = 21 * 5  # featurized only
 def paper_update_flops(env_name: str, obs: str) -> float:
     """XLA's FLOPs of one paper-config update of one agent (abstract shapes, CPU)."""
     cfg = C.parse([f"env={env_name}", f"env.obs={obs}", "mode=crssm"])
-    cfg = dataclasses.replace(cfg, seeds=(0,), progress=False, devices=1)
-    env = envs.from_config(cfg.env)
-    program = make_program(cfg, env)
-    keys, pools = training_pools(cfg, env)
-    return update_flops(program, jax.eval_shape(program.init, keys, pools), cfg)
+    return cost_flops(one_agent_update(cfg))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -64,12 +64,17 @@ def compiled_update(program, runner, cfg):
         return compile_(args)
 
 
-def update_flops(program, runner, cfg) -> float | None:
-    """XLA's FLOP count of one agent update (batch B x T); `runner` may be abstract."""
-    return _cost_flops(compiled_update(program, runner, cfg))
+def one_agent_update(cfg: C.Config):
+    """compiled_update of one agent (seed 0, one device) of cfg, from abstract shapes."""
+    cfg = dataclasses.replace(cfg, seeds=(0,), progress=False, devices=1)
+    env = envs.from_config(cfg.env)
+    program = make_program(cfg, env)
+    keys, pools = training_pools(cfg, env)
+    return compiled_update(program, jax.eval_shape(program.init, keys, pools), cfg)
 
 
-def _cost_flops(compiled) -> float | None:
+def cost_flops(compiled) -> float | None:
+    """XLA's cost-analysis FLOP count of a compiled update."""
     # Counted on the CPU backend, whose cost analysis counts a scan body once (not per
     # step): an undercount (docs/benchmarks.md, FLOP counts; module_flops multiplies
     # bodies by their trip counts). The GPU backend's analysis undercounts further
@@ -119,7 +124,7 @@ def measure(
         text = compiled.as_text()
         # A GPU compile (the fallback) runs its products as library calls, not dots.
         trips = None if "__cublas" in text else module_flops(text)
-        flops = _cost_flops(compiled)
+        flops = cost_flops(compiled)
     stats = jax.devices()[0].memory_stats() or {}  # None on a CPU
     assert np.isfinite(np.asarray(m["wm/loss"])).all()
     return {
