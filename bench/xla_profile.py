@@ -89,14 +89,7 @@ def hlo_index(dump: str) -> dict[str, tuple[str, str, float]]:
             else (opn.group(1) if opn else "?")
         )
         calls = re.search(r"calls=%?([\w.\-]+)", rest)
-        flops = 0.0
-        if op == "dot":
-            lhs = re.match(r"%?([\w.\-]+)", rest).group(1)
-            con = re.search(r"lhs_contracting_dims=\{([\d,]*)\}", rest)
-            k = 1
-            for d in con.group(1).split(",") if con and con.group(1) else []:
-                k *= shapes.get(lhs, [1] * (int(d) + 1))[int(d)]
-            flops = 2.0 * k * float(max(1, _prod(shape)))
+        flops = _dot_flops(rest, shapes, shape) if op == "dot" else 0.0
         comps[comp].append((name, op, where, calls.group(1) if calls else None, flops))
         owner[name] = (root is not None, comp)
 
@@ -180,12 +173,7 @@ def module_flops(text: str) -> float:
         f = 0.0
         for name, op, rest in comps.get(c, []):
             if op == "dot":
-                lhs = re.match(r"%?([\w.\-]+)", rest).group(1)
-                con = re.search(r"lhs_contracting_dims=\{([\d,]*)\}", rest)
-                k = 1
-                for d in con.group(1).split(",") if con and con.group(1) else []:
-                    k *= shapes.get(lhs, [1] * (int(d) + 1))[int(d)]
-                f += 2.0 * k * max(1, _prod(shapes.get(name, [])))
+                f += _dot_flops(rest, shapes, shapes.get(name, []))
             elif op == "convolution":
                 f += _conv_flops(rest, shapes, shapes.get(name, []))
             elif op == "while":
@@ -207,6 +195,16 @@ def module_flops(text: str) -> float:
 
     entry = re.search(r"^ENTRY %?([\w.\-]+)", text, re.M).group(1)
     return total(entry)
+
+
+def _dot_flops(rest: str, shapes: dict, out: list) -> float:
+    """2 x output elements x the contracted size of the left operand."""
+    lhs = re.match(r"%?([\w.\-]+)", rest).group(1)
+    con = re.search(r"lhs_contracting_dims=\{([\d,]*)\}", rest)
+    k = 1
+    for d in con.group(1).split(",") if con and con.group(1) else []:
+        k *= shapes.get(lhs, [1] * (int(d) + 1))[int(d)]
+    return 2.0 * k * float(max(1, _prod(out)))
 
 
 def _conv_flops(rest: str, shapes: dict, out: list) -> float:
