@@ -57,11 +57,12 @@ def exclusive(path: str) -> collections.Counter:
 
 
 def hlo_index(dump: str) -> dict[str, tuple[str, str, float]]:
-    """instruction -> (kind, where, dot FLOPs) from the largest after-opt HLO text.
+    """instruction -> (kind, where, FLOPs) from the largest after-opt HLO text.
 
     kind is the op, or fusion(<root op>); where is the source line or op_name of the
-    instruction (of its first dot for fusions holding dots); FLOPs count 2 M N K of
-    every dot inside (fusions included).
+    instruction (of its first dot or convolution for fusions holding one); FLOPs are
+    those of every dot and convolution inside (fusions included), as module_flops
+    counts them, per execution of the instruction.
     """
     files = glob.glob(os.path.join(dump, "*after_optimizations.txt"))
     if not files:
@@ -89,7 +90,7 @@ def hlo_index(dump: str) -> dict[str, tuple[str, str, float]]:
             else (opn.group(1) if opn else "?")
         )
         calls = re.search(r"calls=%?([\w.\-]+)", rest)
-        flops = _dot_flops(rest, shapes, shape) if op == "dot" else 0.0
+        flops = _op_flops(op, rest, shapes, shape)
         comps[comp].append((name, op, where, calls.group(1) if calls else None, flops))
         owner[name] = (root is not None, comp)
 
@@ -105,7 +106,7 @@ def hlo_index(dump: str) -> dict[str, tuple[str, str, float]]:
                 _, w, f = info(sub, seen)
                 total += f
                 first_dot = first_dot or (w if f else "")
-            if op == "dot":
+            if op in ("dot", "convolution"):
                 total += flops
                 first_dot = first_dot or (where if where != "?" else "")
         return root_op, first_dot or any_where, total
@@ -172,10 +173,8 @@ def module_flops(text: str) -> float:
     def total(c: str, seen: frozenset = frozenset()) -> float:
         f = 0.0
         for name, op, rest in comps.get(c, []):
-            if op == "dot":
-                f += _dot_flops(rest, shapes, shapes.get(name, []))
-            elif op == "convolution":
-                f += _conv_flops(rest, shapes, shapes.get(name, []))
+            if op in ("dot", "convolution"):
+                f += _op_flops(op, rest, shapes, shapes.get(name, []))
             elif op == "while":
                 body = re.search(r"body=%?([\w.\-]+)", rest).group(1)
                 if body not in seen:
@@ -195,6 +194,13 @@ def module_flops(text: str) -> float:
 
     entry = re.search(r"^ENTRY %?([\w.\-]+)", text, re.M).group(1)
     return total(entry)
+
+
+def _op_flops(op: str, rest: str, shapes: dict, out: list) -> float:
+    """FLOPs of one dot or convolution instruction (0 for other ops)."""
+    if op == "dot":
+        return _dot_flops(rest, shapes, out)
+    return _conv_flops(rest, shapes, out) if op == "convolution" else 0.0
 
 
 def _dot_flops(rest: str, shapes: dict, out: list) -> float:

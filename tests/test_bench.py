@@ -31,3 +31,18 @@ def test_module_flops_counts_scan_trips_convolutions_and_not_dilation_zeros():
         (input_grad, (x, k), 2 * conv),
     ):
         assert module_flops(jax.jit(fn).lower(*args).compile().as_text()) == want
+
+
+def test_hlo_index_gives_a_convolution_its_flops(tmp_path):
+    """bench/xla_profile.hlo_index, which names the kernels of a trace, gives the
+    instruction that holds a convolution (itself or its fusion) the convolution's
+    FLOPs, and a dot its 2 M N K, as module_flops counts them."""
+    from bench.xla_profile import hlo_index
+
+    x, k = jnp.ones((2, 8, 8, 3)), jnp.ones((4, 4, 3, 4))
+    h, w = jnp.ones((8, 32)), jnp.ones((32, 16))
+    fn = lambda x, k, h, w: _conv(x, k).sum() + jnp.tanh(h @ w).sum()
+    text = jax.jit(fn).lower(x, k, h, w).compile().as_text()
+    (tmp_path / "m.after_optimizations.txt").write_text(text)
+    flops = {f for _, _, f in hlo_index(str(tmp_path)).values() if f}
+    assert flops == {2 * (2 * 4 * 4 * 4) * (4 * 4 * 3), 2 * 8 * 32 * 16}
