@@ -10,6 +10,7 @@ from rliable import metrics
 
 from envs.base import ContextSpace
 from mjx_dreamer.analysis import bootstrap as bs
+from mjx_dreamer.analysis import intervals as iv
 from mjx_dreamer.analysis import scoring as sc
 
 # Direct rliable calls below: arch's "random_state is deprecated" is not ours.
@@ -247,15 +248,15 @@ def test_score_matrix_default_agent_filtered_like_setting():
 def test_iqm_matches_trim_mean_and_rliable():
     x = np.random.default_rng(1).normal(size=(7, 13))
     x[0, 0] = 50.0  # an outlier the IQM ignores
-    assert sc.iqm(x) == pytest.approx(scipy.stats.trim_mean(x.ravel(), 0.25))
-    assert sc.iqm(x) == pytest.approx(metrics.aggregate_iqm(x))
-    assert sc.optimality_gap(x) == pytest.approx(np.mean(np.maximum(0, 1 - x)))
+    assert iv.iqm(x) == pytest.approx(scipy.stats.trim_mean(x.ravel(), 0.25))
+    assert iv.iqm(x) == pytest.approx(metrics.aggregate_iqm(x))
+    assert iv.optimality_gap(x) == pytest.approx(np.mean(np.maximum(0, 1 - x)))
 
 
 def test_iqm_ci_matches_direct_rliable_call():
     rng = np.random.default_rng(2)
     d = {"a": rng.normal(size=(5, 9)), "b": rng.normal(1, 1, size=(3, 4))}
-    got = sc.iqm_ci(d, reps=300, seed=7)
+    got = iv.iqm_ci(d, reps=300, seed=7)
     for k, x in d.items():
         np.random.seed(7)  # rliable 1.2.0 resamples with the global np.random
         p, ci = rly.get_interval_estimates(
@@ -265,9 +266,9 @@ def test_iqm_ci_matches_direct_rliable_call():
             random_state=np.random.RandomState(7),
         )
         assert got[k] == pytest.approx((p[k][0], ci[k][0, 0], ci[k][1, 0]))
-    both = sc.interval_estimates(d, reps=300, seed=7)
+    both = iv.interval_estimates(d, reps=300, seed=7)
     assert both["a"]["iqm"] == pytest.approx(got["a"])  # joint stats: same draws
-    one = sc.iqm_ci({"x": d["a"][:1]}, reps=50)["x"]
+    one = iv.iqm_ci({"x": d["a"][:1]}, reps=50)["x"]
     assert one[0] == one[1] == one[2]  # one seed: degenerate but defined
 
 
@@ -276,12 +277,12 @@ def test_poi_matches_rliable_and_mann_whitney():
     y = np.array([[2.0, 5.0], [0.0, 1.0]])
     # task 0: 1>2 0, 1>0 1, 2=2 .5, 2>0 1, 3>2 1, 3>0 1 -> 4.5/6
     # task 1: 0>5 0, 0>1 0, 5=5 .5, 5>1 1, 5=5 .5, 5>1 1 -> 3/6
-    assert sc.mann_whitney(x, y).tolist() == pytest.approx([4.5 / 6, 3 / 6])
-    assert sc.probability_of_improvement(x, y) == pytest.approx(7.5 / 12)
-    assert sc.probability_of_improvement(x, x) == 0.5
+    assert iv.mann_whitney(x, y).tolist() == pytest.approx([4.5 / 6, 3 / 6])
+    assert iv.probability_of_improvement(x, y) == pytest.approx(7.5 / 12)
+    assert iv.probability_of_improvement(x, x) == 0.5
     rng = np.random.default_rng(3)
     a, b = rng.normal(0.3, 1, size=(6, 5)), rng.normal(size=(4, 5))
-    got = sc.poi_ci({"ab": (a, b)}, reps=40, seed=5)["ab"]
+    got = iv.poi_ci({"ab": (a, b)}, reps=40, seed=5)["ab"]
     np.random.seed(5)
     p, ci = rly.get_interval_estimates(
         {"ab": (a, b)},
@@ -290,7 +291,7 @@ def test_poi_matches_rliable_and_mann_whitney():
         random_state=np.random.RandomState(5),
     )
     assert got == pytest.approx((p["ab"], *np.ravel(ci["ab"])))
-    trunc = sc.poi_ci({"ab": (a, b)}, reps=40, seed=5, truncate=True)["ab"]
+    trunc = iv.poi_ci({"ab": (a, b)}, reps=40, seed=5, truncate=True)["ab"]
     assert trunc[0] == pytest.approx(metrics.probability_of_improvement(a[:4], b))
 
 
@@ -325,28 +326,28 @@ def test_seed_bootstrap_resamples_whole_rows_from_its_own_stream():
     # The same draws by hand: default_rng(seed), x's indices first, one loop per rep.
     r = np.random.default_rng(3)
     ix = r.integers(0, 6, (200, 6))
-    want = [sc.iqm(x[i]) for i in ix]
-    assert got["iqm"] == pytest.approx((sc.iqm(x), *_pct(want)))
+    want = [iv.iqm(x[i]) for i in ix]
+    assert got["iqm"] == pytest.approx((iv.iqm(x), *_pct(want)))
     iy = r.integers(0, 4, (200, 4))
-    want = [sc.iqm(x[i]) - sc.iqm(y[j]) for i, j in zip(ix, iy, strict=True)]
-    assert got["diff"] == pytest.approx((sc.iqm(x) - sc.iqm(y), *_pct(want)))
-    want = [sc.mann_whitney(x[i], y[j]).mean() for i, j in zip(ix, iy, strict=True)]
-    poi = sc.probability_of_improvement(x, y)
+    want = [iv.iqm(x[i]) - iv.iqm(y[j]) for i, j in zip(ix, iy, strict=True)]
+    assert got["diff"] == pytest.approx((iv.iqm(x) - iv.iqm(y), *_pct(want)))
+    want = [iv.mann_whitney(x[i], y[j]).mean() for i, j in zip(ix, iy, strict=True)]
+    poi = iv.probability_of_improvement(x, y)
     assert got["poi"] == pytest.approx((poi, *_pct(want)))
     r = np.random.default_rng(3)  # stratified: rows drawn per context
     sx, sy = r.integers(0, 6, (200, 6, 9)), r.integers(0, 4, (200, 4, 9))
     col = lambda m, i: np.take_along_axis(m, i, 0)
-    want = [sc.iqm(col(x, i)) - sc.iqm(col(y, j)) for i, j in zip(sx, sy, strict=True)]
-    assert got["strat"] == pytest.approx((sc.iqm(x) - sc.iqm(y), *_pct(want)))
+    want = [iv.iqm(col(x, i)) - iv.iqm(col(y, j)) for i, j in zip(sx, sy, strict=True)]
+    assert got["strat"] == pytest.approx((iv.iqm(x) - iv.iqm(y), *_pct(want)))
     one = bs.seed_iqm_ci(x[:1], 50)
     assert one[0] == one[1] == one[2]  # one seed: no spread
 
 
 def test_vectorised_stratified_interval_is_rliables():
     x = np.random.default_rng(5).normal(size=(6, 15))
-    _, lo, hi = sc.iqm_ci({"x": x}, reps=2000, seed=1)["x"]
+    _, lo, hi = iv.iqm_ci({"x": x}, reps=2000, seed=1)["x"]
     p, vlo, vhi = bs.stratified_iqm_ci(x, 2000, 1)  # other draws, same scheme
-    assert p == pytest.approx(sc.iqm(x))
+    assert p == pytest.approx(iv.iqm(x))
     assert abs(vlo - lo) < 0.1 * (hi - lo) and abs(vhi - hi) < 0.1 * (hi - lo)
 
 

@@ -67,7 +67,7 @@ def seed_iqm_ci(x, reps: int = 2000, seed: int = 0) -> tuple[float, float, float
 
 def stratified_iqm_ci(x, reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:
     """x [S, K] -> (IQM, lo, hi): rliable's stratified scheme (rows resampled within
-    each context), vectorised; same distribution as scoring.iqm_ci, other draws."""
+    each context), vectorised; same distribution as intervals.iqm_ci, other draws."""
     x = _matrix(x)
     return _interval(iqm(x), _stratified_iqms(x, np.random.default_rng(seed), reps))
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from mjx_dreamer import config as C
 from mjx_dreamer.analysis import bootstrap as bs
+from mjx_dreamer.analysis import intervals as iv
 from mjx_dreamer.analysis import scoring as sc
 
 # The paper's headline claims as (claim, method X, method Y): X beats Y where
@@ -160,8 +161,8 @@ def seed_summary(x: np.ndarray, labels: list) -> dict:
 def compare(x, y, reps: int = 2000, seed: int = 0, truncate: bool = True) -> dict:
     """P(X > Y) of x [N, K] over y [M, K] with both intervals and the verdict; truncate:
     both cut to their first min(N, M) rows, as the report's per-setting POI."""
-    x, y = sc.cut(x, y, truncate)
-    p, lo, hi = sc.poi_ci({"p": (x, y)}, reps, seed)["p"]
+    x, y = iv.cut(x, y, truncate)
+    p, lo, hi = iv.poi_ci({"p": (x, y)}, reps, seed)["p"]
     _, s_lo, s_hi = bs.seed_poi_ci(x, y, reps, seed)
     n = min(len(x), len(y))
     rec = dict(poi=p, lo=lo, hi=hi, seed_lo=s_lo, seed_hi=s_hi, seeds=n)

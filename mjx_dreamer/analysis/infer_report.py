@@ -16,6 +16,7 @@ import warnings
 
 import numpy as np
 
+from mjx_dreamer.analysis import intervals as iv
 from mjx_dreamer.analysis import scoring as sc
 
 INFER_FILE = "infer.jsonl"
@@ -79,7 +80,7 @@ def _scores(inferred, given, space, setting, experts, tie, policy, reps, seed):
         for region in sc.REGIONS:
             x = c.region_scores(region)
             if x.size:
-                out[(label, region)] = sc.iqm_ci({"x": x}, reps, seed)["x"]
+                out[(label, region)] = iv.iqm_ci({"x": x}, reps, seed)["x"]
     return out
 
 
