@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 from test_scoring import SPACES
 
-from mjx_dreamer.analysis import report, scoring
+from mjx_dreamer.analysis import paper, report, scoring, tables
 from mjx_dreamer.cli import report as report_cli
 
 QUALITY = {"default": 0.6, "hidden": 0.8, "concat": 0.85, "crssm": 0.95}
@@ -159,7 +159,7 @@ def test_build_report(tmp_path):
             for s in scoring.COMPARISONS:
                 assert f"returns_{env}_{o}_{s}.png" in names
     scores = json.loads((out / "scores.json").read_text())
-    cells = {tuple(c[k] for k in report._CELL_KEYS): c for c in scores["cells"]}
+    cells = {tuple(c[k] for k in tables.CELL_KEYS): c for c in scores["cells"]}
     # Region sizes: the default agent is filtered like the setting it is compared with.
     counts = {"single_0": (5, 10), "single_1": (4, 10), "dual": (10, 36, 38)}
     for s, n in counts.items():
@@ -204,7 +204,7 @@ def test_build_report(tmp_path):
         assert p["seed_lo"] <= p["seed_hi"] and p["diff_lo"] <= p["diff_hi"]
         assert p["diff_seed_lo"] <= p["diff_seed_hi"]
     where = ("walker", "features", "dual", "E")
-    poi = {tuple(p[k] for k in report._POI_KEYS): p for p in scores["poi"]}
+    poi = {tuple(p[k] for k in tables.POI_KEYS): p for p in scores["poi"]}
     p = poi[(*where, "default")]
     best, base = cells[(*where[:3], "crssm", "E")], cells[(*where[:3], "default", "E")]
     assert p["diff"] == pytest.approx(best["iqm"] - base["iqm"])  # 3 runs each
@@ -502,14 +502,14 @@ def test_walker_cells_are_compared_with_the_paper_at_the_same_budget():
     """Walker at 100k steps (the study's block) against the appendix table, 500k: Table 1."""
     runs = collections.namedtuple("runs", "steps")
     key = ("walker", "features", "dual", "crssm", "E")
-    short, short_title = report.paper_reference({key[:4]: runs([100_276])})
-    long, long_title = report.paper_reference({key[:4]: runs([500_276])})
+    short, short_title = paper.paper_reference({key[:4]: runs([100_276])})
+    long, long_title = paper.paper_reference({key[:4]: runs([500_276])})
     assert short[key] == 0.447 and long[key] == 0.677
     assert short[("walker", "pixels", "single_1", "concat", "I")] == 0.732
     assert "100k" in short_title and "500k" in long_title
     cart = ("cartpole", "features", "dual", "crssm", "E")
     assert short[cart] == long[cart] == 0.997
-    assert report.paper_reference({cart[:4]: runs([50_276])})[0] is report.PAPER
+    assert paper.paper_reference({cart[:4]: runs([50_276])})[0] is paper.PAPER
 
 
 def test_random_baseline_is_the_same_whichever_runs_come_with_it(tmp_path):

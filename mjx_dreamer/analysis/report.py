@@ -19,73 +19,13 @@ from collections import defaultdict
 
 import numpy as np
 
-from mjx_dreamer.analysis import infer_report, plots
+from mjx_dreamer.analysis import infer_report, plots, tables
+from mjx_dreamer.analysis import paper as P
 from mjx_dreamer.analysis import scoring as sc
-
-ENVS, OBS = ("cartpole", "walker"), ("features", "pixels")
 
 # Eval rows as evaluation writes them, or gzipped as results/ keeps them.
 JSONL = (".jsonl", ".jsonl.gz")
 EXPERT_MODES = ("measured", "max")  # trained experts, or the env's maximum return
-# The paper's Table 1: per row CP-feat, CP-pix, W-feat, W-pix x (I, E, I+E).
-_PAPER = """
-single_0 default 1 1 - 1 .938 - .903 .561 - .940 .546 -
-single_0 hidden 1 1 - 1 .995 - .967 .764 - .945 .708 -
-single_0 concat 1 1 - 1 .997 - .966 .769 - .966 .733 -
-single_0 crssm 1 1 - 1 1 - .985 .806 - .959 .710 -
-single_1 default 1 .995 - .677 .059 - .885 .479 - .959 .461 -
-single_1 hidden 1 .996 - 1 .169 - .959 .571 - .947 .571 -
-single_1 concat 1 .987 - 1 .210 - .926 .597 - .983 .635 -
-single_1 crssm 1 1 - 1 .374 - .998 .674 - .994 .623 -
-dual default 1 .945 .998 .901 .038 .210 .842 .520 .595 .915 .503 .570
-dual hidden 1 .989 1 1 .149 .701 .966 .764 .843 .952 .666 .772
-dual concat 1 .970 1 1 .257 .779 .972 .727 .830 .965 .724 .823
-dual crssm 1 .997 1 1 .334 .826 .982 .677 .820 .988 .691 .843
-"""
-_COLS = [(e, o) for e in ENVS for o in OBS]
-
-
-def _paper_cells(text: str, cols: list[tuple[str, str]]) -> dict:
-    """{(env, obs, setting, method, region): IQM, None for '-'} of a paper table's rows."""
-    return {
-        (*cols[j // 3], s, m, sc.REGIONS[j % 3]): (None if v == "-" else float(v))
-        for s, m, *vals in (ln.split() for ln in text.strip().splitlines())
-        for j, v in enumerate(vals)
-    }
-
-
-PAPER = _paper_cells(_PAPER, _COLS)
-
-# The paper's appendix table: Walker after 100k env steps, per row features, pixels x
-# (I, E, I+E). Walker runs of at most WALKER_SHORT steps (the study's Walker block runs
-# 100k) are compared with it, longer ones with Table 1 (500k).
-_PAPER_WALKER_100K = """
-single_0 default .737 .551 - .549 .376 -
-single_0 hidden .682 .547 - .697 .489 -
-single_0 concat .864 .684 - .656 .520 -
-single_0 crssm .779 .661 - .565 .450 -
-single_1 default .824 .406 - .634 .305 -
-single_1 hidden .833 .437 - .674 .376 -
-single_1 concat .741 .402 - .732 .409 -
-single_1 crssm .947 .456 - .819 .391 -
-dual default .749 .411 .537 .574 .326 .372
-dual hidden .722 .401 .521 .649 .396 .469
-dual concat .652 .357 .470 .658 .406 .494
-dual crssm .884 .447 .632 .606 .333 .423
-"""
-PAPER_WALKER_100K = _paper_cells(_PAPER_WALKER_100K, [("walker", o) for o in OBS])
-WALKER_SHORT = 300_000
-
-
-def paper_reference(comps: dict) -> tuple[dict, str]:
-    """The paper's cells matching the runs' Walker budget, and the table's title."""
-    steps = [st for k, c in comps.items() if k[0] == "walker" for st in c.steps]
-    if steps and max(steps) <= WALKER_SHORT:
-        title = (
-            "paper: 10 seeds, CartPole 50k steps / Walker 100k steps, appendix table"
-        )
-        return PAPER | PAPER_WALKER_100K, title
-    return PAPER, "paper: 10 seeds, CartPole 50k / Walker 500k steps"
 
 
 class ReportError(ValueError):
@@ -151,20 +91,6 @@ def _js(x):
     return x.item() if isinstance(x, np.generic) else x
 
 
-def _ci(v: dict | None, key: str = "iqm", lo: str = "lo", hi: str = "hi", star=False):
-    """'point [lo, hi] {seed_lo, seed_hi}' with 3 decimals (n/a when missing); the
-    seed-level part where v has the matching keys (lo "x_lo" -> "x_seed_lo")."""
-    if v is None or not all(
-        np.isfinite(v[k]) for k in (key, lo, hi) if isinstance(v.get(k), float)
-    ):
-        return "n/a"
-    text = f"{v[key]:.3f}{'*' if star else ''} [{v[lo]:.3f}, {v[hi]:.3f}]"
-    s_lo, s_hi = lo[:-2] + "seed_lo", hi[:-2] + "seed_hi"
-    if s_lo in v:
-        text += f" {{{v[s_lo]:.3f}, {v[s_hi]:.3f}}}"
-    return text
-
-
 def _max_expert_rows(env: str, space) -> list[dict]:
     """One pseudo expert row per expert context at the env's maximum return."""
     import envs
@@ -215,11 +141,11 @@ def _experts(
     missing = {tuple(sc.snap(e).tolist()) for e in space.experts}
     missing -= {tuple(k) for k in keys.tolist()}
     if missing:
-        miss = ", ".join(map(_t, sorted(missing)))
+        miss = ", ".join(map(tables.ctx, sorted(missing)))
         notes.append(f"{env}: no expert runs for {miss} (next-nearest used)")
     for i in np.flatnonzero(er <= rr):
         msg = (
-            f"{env}: WARNING expert {_t(keys[i])} returns {er[i]:.1f}, at or below "
+            f"{env}: WARNING expert {tables.ctx(keys[i])} returns {er[i]:.1f}, at or below "
             f"random ({rr[i]:.1f}): scores normalised by it are meaningless"
         )
         notes.append(msg)  # main() prints these on stderr too
@@ -250,7 +176,7 @@ def _random_set(rnd: list[dict], env: str, notes: list[str]) -> list[dict]:
             if sets[f] != sets[first]:
                 raise ReportError(
                     f"{env}: the random baselines of {first} and {f} differ at context "
-                    f"{_t(ctx)}, seed {seed} (the runs were evaluated differently): "
+                    f"{tables.ctx(ctx)}, seed {seed} (the runs were evaluated differently): "
                     "report them apart, or evaluate them again alike"
                 )
     return keep
@@ -276,8 +202,8 @@ def _unscored(rows: list[dict], policy: str, notes: list[str]) -> list[dict]:
     keep, by_why = [], defaultdict(list)
     for r in rows:
         pol, m, s = r.get("policy", "sampled"), r.get("mode"), r.get("setting")
-        if r.get("env") not in ENVS:
-            by_why[f"env {r.get('env')!r} is not one of {list(ENVS)}"].append(r)
+        if r.get("env") not in P.ENVS:
+            by_why[f"env {r.get('env')!r} is not one of {list(P.ENVS)}"].append(r)
         elif pol == "random":
             keep.append(r)
         elif pol != policy:
@@ -319,7 +245,7 @@ def build_report(
     notes: list[str] = []
     read = len(rows)
     rows = _unscored(rows, policy, notes)
-    present = [e for e in ENVS if any(r.get("env") == e for r in rows)]
+    present = [e for e in P.ENVS if any(r.get("env") == e for r in rows)]
     if spaces is None:
         import envs
 
@@ -330,7 +256,7 @@ def build_report(
         raw[env] = ex is None
         if ex is not None:
             experts[env] = dict(zip(("keys", "expert", "random"), ex, strict=True))
-        for obs in OBS:
+        for obs in P.OBS:
             sub = [r for r in rows if (r.get("env"), r.get("obs")) == (env, obs)]
             for s in sc.COMPARISONS:
                 for m in sc.METHODS:
@@ -369,155 +295,10 @@ def build_report(
     ]
     with open(os.path.join(out_dir, "scores.json"), "w") as f:
         json.dump(_js(out), f, indent=1)
-    _write_tables(out_dir, out, comps)
+    tables.write_tables(out_dir, out, comps)
     plots.plot_returns(out_dir, comps, spaces, experts)
     plots.plot_aggregate(out_dir, out)
     if inferred:  # inference.md, inference.json, infer_*.png
         args = (out_dir, inferred, rows, spaces, experts, tie, policy, reps, seed)
         out["inferred"] = infer_report.write(*args) | {"files": infer_files}
     return out
-
-
-def _t(c) -> str:
-    return "(" + ", ".join(f"{float(v):g}" for v in c) + ")"
-
-
-def _md_table(header: list[str], body: list[list]) -> list[str]:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    return lines + ["| " + " | ".join(map(str, r)) + " |" for r in body]
-
-
-_CELL_KEYS = ("env", "obs", "setting", "method", "region")
-_POI_KEYS = ("env", "obs", "setting", "region", "vs")
-
-
-def _write_tables(out_dir: str, out: dict, comps: dict) -> None:
-    """table.md (ours, paper, POI, runs, aggregate, ties, notes) and table.csv."""
-    import pandas as pd
-
-    meta = out["meta"]
-    cells = {tuple(c[k] for k in _CELL_KEYS): c for c in out["cells"]}
-    poi = {tuple(p[k] for k in _POI_KEYS): p for p in out["poi"]}
-    pairs = [(e, o) for e, o in _COLS if any(k[:2] == (e, o) for k in comps)]
-    cols = [(e, o, r) for e, o in pairs for r in sc.REGIONS]
-    methods = [m for m in sc.METHODS if any(k[3] == m for k in comps)]
-    rivals = [m for m in methods if m != "crssm"] if "crssm" in methods else []
-    best = {}
-    for (e, o, s, _, r), v in cells.items():
-        best.setdefault((e, o, s, r), []).append(v["iqm"])
-
-    def star(v, e, o, s, r):
-        return (
-            len(best[(e, o, s, r)]) > 1 and v["iqm"] >= max(best[(e, o, s, r)]) - 1e-9
-        )
-
-    def layout(labels, get):
-        body = []
-        for s in sc.COMPARISONS:
-            for m in labels:
-                body.append([s, m])
-                for e, o, r in cols:
-                    dash = s != "dual" and r == "I+E"
-                    body[-1].append("–" if dash else get(e, o, s, m, r))
-        return body
-
-    def ours(e, o, s, m, r):
-        v = cells.get((e, o, s, m, r))
-        return _ci(v, star=v is not None and star(v, e, o, s, r))
-
-    def per_poi(e, o, s, m, r):
-        return _ci(poi.get((e, o, s, r, m)), "poi")
-
-    def per_diff(e, o, s, m, r):
-        return _ci(poi.get((e, o, s, r, m)), "diff", "diff_lo", "diff_hi")
-
-    ref, ref_title = paper_reference(comps)
-
-    def paper(*k):
-        return "n/a" if ref[k] is None else f"{ref[k]:.3f}"
-
-    csv = [{"setting": s, "method": m} for s in sc.COMPARISONS for m in methods]
-    for rec in csv:
-        for e, o, r in cols:
-            v, col = cells.get((e, o, rec["setting"], rec["method"], r)), f"{e}-{o} {r}"
-            for suffix, key in (
-                *(("", "iqm"), (" lo", "lo"), (" hi", "hi")),
-                *((" seed lo", "seed_lo"), (" seed hi", "seed_hi")),
-            ):
-                rec[col + suffix] = None if v is None else v[key]
-    pd.DataFrame(csv).to_csv(os.path.join(out_dir, "table.csv"), index=False)
-    head = ["setting", "method"] + [f"{e}-{o} {r}" for e, o, r in cols]
-    raw = [e for e, v in meta["raw"].items() if v]
-    kind = "expert-normalised scores (not clipped)"
-    if raw:
-        kind += f"; RAW per-seed mean returns for {', '.join(raw)} (no expert rows)"
-    md = [
-        "# Zero-shot evaluation report",
-        "",
-        f"IQM of {kind}. Intervals: 95% percentile bootstrap, {meta['reps']} "
-        f"replicates, bootstrap seed {meta['seed']} per cell; `[lo, hi]` stratified "
-        "(rliable, the paper's: seeds resampled within each context), `{lo, hi}` "
-        "seed-level (each seed resampled whole, with all its contexts' scores, as "
-        "one agent produced them; docs/method.md 10.6). "
-        f"Policy `{meta['policy']}`; nearest-expert "
-        f"ties -> `{meta['tie']}` expert in the fixed order of docs/method.md 10.5. "
-        f"Aggregate drop_seed_index: {meta['drop_seed_index']} (authors' like-for-like "
-        "quirk when set). `*` = best IQM in the column within a setting. "
-        f"{meta['rows']} rows from {len(meta['files'])} files.",
-        "",
-        "## Table 1 (ours)",
-        "",
-        *_md_table(head, layout(methods, ours)),
-        "",
-        f"## Table 1 ({ref_title})",
-        "",
-        *_md_table(head, layout(methods, paper)),
-        "",
-        "## P(cRSSM > Y) [95% CI] per setting (both cut to the smaller run count)",
-        "",
-        *_md_table(["setting", "Y"] + head[2:], layout(rivals, per_poi)),
-        "",
-        "## IQM(cRSSM) - IQM(Y) [95% CI] per setting (the same runs as the POI)",
-        "",
-        *_md_table(["setting", "Y"] + head[2:], layout(rivals, per_diff)),
-        "",
-        "## Aggregate over envs x settings (paper Fig. 3)",
-        "",
-    ]
-    body = [
-        [a["obs"], a["region"], a["method"], _ci(a), _ci(a, "og", "og_lo", "og_hi")]
-        + [f"{a['runs']}x{a['contexts']}"]
-        for a in out["aggregate"]
-    ]
-    head = ["obs", "region", "method", "IQM", "optimality gap", "runs x contexts"]
-    md += _md_table(head, body) + ["", "## Aggregate P(cRSSM > Y) [95% CI]", ""]
-    body = [
-        [p["obs"], p["region"], p["vs"], _ci(p, "poi")]
-        + [_ci(p, "diff", "diff_lo", "diff_hi")]
-        for p in out["aggregate_poi"]
-    ]
-    md += _md_table(["obs", "region", "Y", "POI", "IQM(cRSSM) - IQM(Y)"], body)
-    md += ["", "## Runs per (env, obs, setting, method)", ""]
-    body = [
-        [*k, ",".join(map(str, c.seeds)), ",".join(map(str, sorted(set(c.steps))))]
-        + [",".join(map(str, c.dropped_seeds))]
-        for k, c in comps.items()
-    ]
-    head = ["env", "obs", "setting", "method", "seeds", "steps", "dropped seeds"]
-    md += _md_table(head, body) + ["", "## Nearest-expert ties", ""]
-    seen = set()
-    for (e, _, s, _), c in comps.items():
-        if not c.ties or (e, s) in seen:
-            continue
-        seen.add((e, s))
-        keys, pos = out["experts"][e]["keys"], list(c.grid_index)
-        pick = 0 if meta["tie"] == "first" else -1
-        items = [
-            f"{_t(c.contexts[pos.index(g)])} -> {_t(keys[cand[pick]])} "
-            f"(tied: {', '.join(_t(keys[i]) for i in cand)})"
-            for g, cand in c.ties
-        ]
-        md.append(f"* {e} {s}: " + "; ".join(items))
-    md += ["", "## Notes", ""] + [f"* {n}" for n in out["notes"] or ["none"]]
-    with open(os.path.join(out_dir, "table.md"), "w") as f:
-        f.write("\n".join(md) + "\n")
