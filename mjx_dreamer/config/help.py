@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 
+from mjx_dreamer.config.argv import ALIASES
 from mjx_dreamer.config.options import choices_of
 from mjx_dreamer.config.presets import MODEL_TRAIN, PRESETS
-from mjx_dreamer.config.schema import ALIASES, SETTINGS, Config, _hints
+from mjx_dreamer.config.schema import SETTINGS, Config, type_hints
 
 PRESET_HELP = {
     "model": {
@@ -66,7 +67,7 @@ def help_text() -> str:
     lines += ["keys (default, meaning):"]
 
     def walk(obj, prefix):
-        hints = _hints(type(obj))
+        hints = type_hints(type(obj))
         for f in dataclasses.fields(obj):
             v, key = getattr(obj, f.name), prefix + f.name
             if dataclasses.is_dataclass(v):

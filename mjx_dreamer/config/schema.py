@@ -7,7 +7,6 @@ the presets that overlay the defaults are in config/presets.py.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import typing
 from dataclasses import dataclass, field
@@ -25,12 +24,9 @@ from mjx_dreamer.config.options import (
     at_least,
     between,
     check,
-    coerce,
     did_you_mean,
     opt,
-    short,
 )
-from mjx_dreamer.config.presets import MODEL_TRAIN, PRESETS
 
 ENV_BUDGET = {"cartpole": 50_000, "walker": 500_000}
 MAX_STEPS = 10**9  # env steps per agent: 2000 times the paper's longest budget
@@ -269,24 +265,24 @@ SETTINGS = {
     "specific": "one context, given by env.context=<dim0>,<dim1>",
     "experts": "one agent per expert context (20 per seed), each as specific",
 }
-# Short top-level spellings for common nested keys.
-ALIASES = {"obs": "env.obs", "steps": "train.steps", "seed": "seeds"}
 
 
-def _is_dc(tp) -> bool:
+def is_group(tp) -> bool:
+    """Whether a field's type is a config group (a nested dataclass) rather than a leaf."""
     return isinstance(tp, type) and dataclasses.is_dataclass(tp)
 
 
-def _hints(cls) -> dict[str, object]:
+def type_hints(cls) -> dict[str, object]:
+    """A config dataclass's field names -> their resolved annotations."""
     return typing.get_type_hints(cls)
 
 
 def leaf_fields(cls=Config, prefix: str = "") -> dict[str, dataclasses.Field]:
     """Every dotted leaf key of the config tree -> its dataclass field (help, range)."""
     out = {}
-    hints = _hints(cls)
+    hints = type_hints(cls)
     for f in dataclasses.fields(cls):
-        if _is_dc(hints[f.name]):
+        if is_group(hints[f.name]):
             out |= leaf_fields(hints[f.name], prefix + f.name + ".")
         else:
             out[prefix + f.name] = f
@@ -296,73 +292,12 @@ def leaf_fields(cls=Config, prefix: str = "") -> dict[str, dataclasses.Field]:
 def all_keys(cls=Config, prefix: str = "") -> list[str]:
     """Every dotted key of the config tree, groups too (for --help and suggestions)."""
     keys = []
-    for name, tp in _hints(cls).items():
+    for name, tp in type_hints(cls).items():
         full = prefix + name
         keys.append(full)
-        if _is_dc(tp):
+        if is_group(tp):
             keys += all_keys(tp, full + ".")
     return keys
-
-
-def _unknown(key: str) -> ConfigError:
-    extra = did_you_mean(key, all_keys() + list(ALIASES), cutoff=0.5)
-    return ConfigError(f"unknown config key {key!r}{extra} (see --help)")
-
-
-def _set_leaf(cfg, path: list[str], raw: str, full: str):
-    hints = _hints(type(cfg))
-    if path[0] not in hints:
-        raise _unknown(full)
-    tp = hints[path[0]]
-    if len(path) == 1:
-        if _is_dc(tp):
-            raise ConfigError(
-                f"{full} selects a preset: {full}=<{'|'.join(PRESETS[full])}>"
-            )
-        return dataclasses.replace(cfg, **{path[0]: coerce(full, raw, tp)})
-    if not _is_dc(tp):
-        raise _unknown(full)
-    sub = _set_leaf(getattr(cfg, path[0]), path[1:], raw, full)
-    return dataclasses.replace(cfg, **{path[0]: sub})
-
-
-def parse(argv: list[str], base: Config | None = None) -> Config:
-    """Parse ``key=value`` arguments into a Config; presets apply before leaf overrides."""
-    cfg = base or Config()
-    pairs = []
-    for arg in argv:
-        if "=" not in arg:
-            raise ConfigError(
-                f"argument {short(arg)!r} is not of the form key=value (see --help)"
-            )
-        key, raw = arg.split("=", 1)
-        key = ALIASES.get(key, key)
-        first = next((r for k, r in pairs if k == key), None)
-        if first is not None and first != raw:
-            raise ConfigError(
-                f"{key} is given twice ({short(first)!r} and {short(raw)!r})"
-            )
-        pairs.append((key, raw))
-    presets = {k: v for k, v in pairs if k in PRESETS}
-    if (
-        "model" in presets
-        and "train" not in presets
-        and presets["model"] in MODEL_TRAIN
-    ):
-        presets["train"] = MODEL_TRAIN[presets["model"]]
-    for group, name in presets.items():
-        if name not in PRESETS[group]:
-            raise ConfigError(
-                f"{group}={short(name)!r} is not a preset; choose from "
-                f"{list(PRESETS[group])}"
-            )
-        defaults = type(getattr(Config(), group))()
-        overlay = dataclasses.replace(defaults, **PRESETS[group][name])
-        cfg = dataclasses.replace(cfg, **{group: overlay})
-    for key, raw in pairs:
-        if key not in PRESETS:
-            cfg = _set_leaf(cfg, key.split("."), raw, key)
-    return validate(cfg)
 
 
 def iters_per_chunk(cfg: Config) -> int:
@@ -486,75 +421,3 @@ def validate(cfg: Config) -> Config:
             f"train.replay_capacity={cfg.capacity} holds"
         )
     return cfg
-
-
-def to_dict(cfg: Config) -> dict:
-    return dataclasses.asdict(cfg)
-
-
-# The keys every config.json has (a file without them is not a run's config).
-REQUIRED = ("env", "model", "train", "mode", "setting", "seeds")
-
-
-def _typed(key: str, v, tp):
-    """A config.json value checked against its annotation (ConfigError if it is not)."""
-    origin = typing.get_origin(tp)
-    if origin is Literal:
-        if v not in typing.get_args(tp):
-            raise ConfigError(
-                f"{key}={short(repr(v))} is not one of {list(typing.get_args(tp))}"
-            )
-        return v
-    if origin is tuple:
-        (elem, *_) = typing.get_args(tp)
-        if not isinstance(v, (list, tuple)):
-            raise ConfigError(f"{key}={v!r} is not a list")
-        return tuple(_typed(key, x, elem) for x in v)
-    if tp is bool:
-        ok = isinstance(v, bool)
-    elif tp is int:
-        ok = isinstance(v, int) and not isinstance(v, bool)
-    elif tp is float:
-        ok = isinstance(v, (int, float)) and not isinstance(v, bool)
-        v = float(v) if ok else v
-    elif tp is str:
-        ok = isinstance(v, str)
-    else:
-        ok = True
-    if not ok:
-        name = getattr(tp, "__name__", str(tp))
-        raise ConfigError(f"{key}={short(repr(v))} is not a valid {name}")
-    return v
-
-
-def from_dict(d: dict) -> Config:
-    """Rebuild a validated Config from ``to_dict`` output (a run's config.json):
-    ConfigError (one line) for a missing group, an unknown key or a wrongly typed value.
-    Keys a file lacks take their defaults."""
-    if not isinstance(d, dict):
-        raise ConfigError(f"the config is a {type(d).__name__}, not a mapping")
-    missing = [k for k in REQUIRED if k not in d]
-    if missing:
-        raise ConfigError(f"the config has no {missing[0]!r} (not a run's config)")
-
-    def build(cls, data, prefix):
-        if not isinstance(data, dict):
-            raise ConfigError(f"{prefix.rstrip('.')} is not a mapping")
-        hints = _hints(cls)
-        unknown = [k for k in data if k not in hints]
-        if unknown:
-            raise ConfigError(f"unknown config key {prefix + unknown[0]!r}")
-        kwargs = {}
-        for name, tp in hints.items():
-            if name not in data:
-                continue
-            v = data[name]
-            key = prefix + name
-            kwargs[name] = build(tp, v, key + ".") if _is_dc(tp) else _typed(key, v, tp)
-        return cls(**kwargs)
-
-    return validate(build(Config, d, ""))
-
-
-def dumps(cfg: Config) -> str:
-    return json.dumps(to_dict(cfg), indent=2, sort_keys=True)
