@@ -1,7 +1,8 @@
-"""The frozen config tree of a training run and its ``key=value`` command line (no jax).
+"""The frozen config tree of a training run, its derived sizes and its validation (no jax).
 
 Every key's meaning and allowed range are metadata of its field (config/options.py);
-the presets that overlay the defaults are in config/presets.py.
+the presets that overlay the defaults are in config/presets.py, the ``key=value``
+command line in config/argv.py and config.json in config/serial.py.
 """
 
 from __future__ import annotations
