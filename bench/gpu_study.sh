@@ -3,7 +3,8 @@
 # the same machine: install the carried wheels (bash bench/wheels.sh; carry .whl), start the
 # block in the background unless it is running or done, wait until this script has run
 # <secs>, then bring back the block's small files (configs, eval and metrics jsonl, logs,
-# reports; no checkpoints or agent files) as $OUT/study.tgz. A later call on the same warm
+# reports; no checkpoints or agent files) as $OUT/study.tgz, and print each program's chunks
+# done and training time left (study.py status=true). A later call on the same warm
 # machine finds the run going on, or resumes it; a call with other study.py args (another
 # slice into the same out folder) starts once the one before has ended. Without rliable on the host the block
 # trains and evaluates without its report: run `python eval.py report <program dirs>
@@ -28,6 +29,7 @@ while kill -0 "$(cat $out.pid)" 2>/dev/null && [ $SECONDS -lt "$secs" ]; do slee
 [ -f "$done" ] && echo "block done" || echo "block still running"
 nvidia-smi --query-gpu=memory.used --format=csv,noheader
 grep -E "^\[study\]|error|Error" $out/study.log | tail -20
+python3 study.py out=$out "$@" status=true  # chunks done, s per chunk, training time left
 cd /tmp && find study -path '*/tb' -prune -o -type f \( -name '*.json' -o -name '*.jsonl' \
   -o -name '*.log' -o -name '*.md' -o -name '*.csv' -o -name '*.png' \) -print |
   tar czf "$OUT/study.tgz" -T -

@@ -146,6 +146,64 @@ def test_convergence_of_an_experts_program_follows_the_agent_order(tmp_path):
         dream_cli.parse([str(tmp_path), "agent=40"])
 
 
+def test_status_prices_the_chunks_to_go_at_the_median_of_the_recent_ones(
+    tmp_path, capsys
+):
+    import msgpack
+
+    from mjx_dreamer.cli import study_status
+
+    cfg = C.parse(["model=debug", "steps=4000"])
+    total = C.num_chunks(cfg)
+    assert total > 6
+    d = tmp_path / "crssm-dual"
+    d.mkdir()
+    (d / "config.json").write_text(C.dumps(cfg))
+    # A first chunk with the compile, one paused chunk, and chunk 5 twice (a resume
+    # wrote it again): the median of the last five chunks' times is 10 s.
+    times = [
+        (1, 95.0),
+        (2, 10.0),
+        (3, 11.0),
+        (4, 300.0),
+        (5, 50.0),
+        (5, 9.0),
+        (6, 10.0),
+    ]
+    rows = [{"phase": "prefill", "chunk": 0, "time": 3.0}]
+    rows += [{"phase": "train", "chunk": c, "time": t} for c, t in times]
+    (d / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    payload = msgpack.packb({"meta": json.dumps({"chunk": 4, "env_steps": 1234})})
+    files.write_checked(str(d / "checkpoint.msgpack"), payload)
+    (tmp_path / "hidden-dual").mkdir()
+    (tmp_path / "hidden-dual" / "eval.jsonl").write_text("{}\n")
+    got = study_status.report(
+        str(tmp_path), ["hidden-dual", "crssm-dual", "concat-dual"]
+    )
+    assert [g["state"] for g in got] == ["evaluated", "training", "not started"]
+    assert got[1]["chunks_done"] == 6 and got[1]["chunks"] == total
+    assert got[1]["s_per_chunk"] == 10.0  # chunks 2-6: 10, 11, 300, 9, 10
+    assert got[1]["left_s"] == 10.0 * (total - 6)
+    assert got[1]["checkpoint_steps"] == 1234
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[1].startswith(
+        f"[study] crssm-dual: chunk 6 of {total}, 10.0 s per chunk"
+    )
+    assert "checkpoint at 1234 env steps" in lines[1]
+    assert lines[-1] == "[study] programs without a timed chunk yet: no total estimate"
+    study_status.report(str(tmp_path), ["hidden-dual", "crssm-dual"])
+    left = 10.0 * (total - 6) / 60
+    assert capsys.readouterr().out.splitlines()[-1] == (
+        f"[study] about {left:.1f} min of training left in all"
+    )
+    # As a user asks: the study command of the slice, with status=true (nothing trains).
+    got = run_cli(
+        "study.py", "settings=dual", "programs=crssm", f"out={tmp_path}", "status=true"
+    )
+    assert got.returncode == 0, got.stderr
+    assert got.stdout.startswith(f"[study] crssm-dual: chunk 6 of {total}, 10.0 s")
+
+
 def test_a_second_seed_set_uses_labels_no_other_set_uses():
     b = study.BLOCKS["cartpole-features"]
     opts, _ = study.parse(["seed_set=1", "settings=dual", "out=/tmp/x"])

@@ -19,7 +19,7 @@ import time
 from typing import NamedTuple
 
 from mjx_dreamer import config as C
-from mjx_dreamer.cli import common
+from mjx_dreamer.cli import common, study_status
 from mjx_dreamer.cli import study_extras as extras
 from mjx_dreamer.config import options
 from mjx_dreamer.config.options import NONNEG, POS, at_least, between, opt
@@ -132,6 +132,7 @@ class StudyOptions:
     seed_set: int = opt(
         0, "0: the paper's seed labels; k: disjoint ones", between(0, 99)
     )
+    status: bool = opt(False, "print each program's state and training time left, then exit")
 
 
 def parse(argv: list[str]) -> tuple[StudyOptions, list[str]]:
@@ -381,11 +382,17 @@ with its defaults: 0.1 m and 1.0 m poles, each conditioned on both). A step of t
 fails (e.g. out of device memory) is recorded in study.json (<step>_error) and the block
 goes on; the command then exits 1 naming it, and a rerun retries it. The block owns env=,
 obs=, mode=, setting=, run_dir= and resume= (refused as overrides); steps= replaces a
-block's own budget (the Walker block's 100k).
+block's own budget (the Walker block's 100k). status=true prints where each program of the
+command stands (evaluated, chunk k of n with seconds per chunk and training time left, or not
+started) and exits.
 """
 
 
 def _run(parsed: tuple[StudyOptions, list[str]]) -> int:
+    opts = parsed[0]
+    if opts.status:  # reads the program folders only: nothing trains
+        study_status.report(opts.out, [p.name for p in _selected(opts)])
+        return common.OK
     try:
         run(*parsed)
     except ValueError as e:  # a program's run or the report failed

@@ -17,9 +17,7 @@ from mjx_dreamer.loop import sharding
 from mjx_dreamer.loop.evaluate import make_evaluate
 from mjx_dreamer.run import files, lock
 from mjx_dreamer.run.agents import load_run
-
-EVAL_FILE = "eval.jsonl"
-
+from mjx_dreamer.run.rundir import EVAL_FILE
 
 # Built evaluation programs by (config, options): evaluating several runs of one config
 # (eval.py run_a run_b, the study's programs) traces and compiles each program once.

@@ -18,6 +18,7 @@ from mjx_dreamer.run import files, lock
 from mjx_dreamer.run.checkpoint import CHECKPOINT, read_meta
 
 CONFIG = "config.json"
+EVAL_FILE = "eval.jsonl"  # evaluation's rows (run/evaluation.py)
 # The keys train.py resume=<dir> may change; everything else is the run's.
 RESUME_KEYS = ("train.steps", "steps", "progress", "train.checkpoint_every", "evaluate")
 
