@@ -42,6 +42,19 @@ def test_blocks_cover_table_1_and_share_default_with_hidden():
     # steps= in the overrides replaces the block's budget (a debug-sized Walker check).
     assert budget("steps=324").train.steps == 324
     assert budget("train.steps=500").train.steps == 500
+    # The experts program's 5 seeds cap seeds=: seeds= and seed_set= split it in pieces.
+    experts = walker.programs[-1]
+    n_seeds = lambda *a: (
+        C.parse(
+            study.program_args(
+                study.parse([*a, "block=walker-features"])[0], experts, []
+            )
+        ).seeds
+    )
+    assert n_seeds() == C.SEED_LABELS[:5]
+    assert n_seeds("seeds=2") == C.SEED_LABELS[:2]
+    assert n_seeds("seeds=2", "seed_set=1") == (10000, 10001)
+    assert n_seeds("seeds=1", "seed_set=2") == (20000,)
     # The default-context method is the hidden agent trained at the default context.
     assert method("hidden", "default") == "default"
     assert (

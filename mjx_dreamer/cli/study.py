@@ -132,7 +132,9 @@ class StudyOptions:
     seed_set: int = opt(
         0, "0: the paper's seed labels; k: disjoint ones", between(0, 99)
     )
-    status: bool = opt(False, "print each program's state and training time left, then exit")
+    status: bool = opt(
+        False, "print each program's state and training time left, then exit"
+    )
 
 
 def parse(argv: list[str]) -> tuple[StudyOptions, list[str]]:
@@ -165,7 +167,11 @@ def _selected(opts: StudyOptions) -> tuple[Program, ...]:
 def program_args(opts: StudyOptions, p: Program, overrides: list[str]) -> list[str]:
     """train.py arguments of one program of the block."""
     b = BLOCKS[opts.block]
-    seeds = C.seed_labels(opts.seed_set, p.seeds or opts.seeds)
+    # A program's own seed count (the experts' 5) caps seeds=, so that seeds= with
+    # seed_set= can split the 100-agent experts program into pieces (docs/study.md).
+    seeds = C.seed_labels(
+        opts.seed_set, min(p.seeds, opts.seeds) if p.seeds else opts.seeds
+    )
     # model=study unless the overrides name another preset (the CPU protocol: model=cpu).
     preset = [] if any(a.startswith("model=") for a in overrides) else ["model=study"]
     args = [
