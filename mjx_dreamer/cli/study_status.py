@@ -9,7 +9,6 @@ chunk (a paused or shared machine) does not swing it; evaluation is not counted.
 
 from __future__ import annotations
 
-import json
 import os
 import statistics
 
@@ -21,19 +20,15 @@ RECENT = 5  # chunks whose median time prices the ones to go
 def program_status(run_dir: str) -> dict:
     """One program folder -> {"state", "chunks_done", "chunks", "s_per_chunk", "left_s",
     "checkpoint_steps"} (state: evaluated, training or not started)."""
-    from mjx_dreamer.run import checkpoint, rundir
+    from mjx_dreamer.run import checkpoint, files, rundir
 
     if os.path.exists(os.path.join(run_dir, rundir.EVAL_FILE)):
         return {"state": "evaluated"}
-    path = os.path.join(run_dir, rundir.CONFIG)
-    if not os.path.exists(path):
+    if not os.path.exists(os.path.join(run_dir, rundir.CONFIG)):
         return {"state": "not started"}
-    with open(path) as f:
-        cfg = C.from_dict(json.load(f))
-    rows = []
-    if os.path.exists(os.path.join(run_dir, "metrics.jsonl")):
-        with open(os.path.join(run_dir, "metrics.jsonl")) as f:
-            rows = [json.loads(ln) for ln in f if ln.strip()]
+    cfg = rundir.read_config(run_dir)
+    metrics = os.path.join(run_dir, "metrics.jsonl")
+    rows = files.read_jsonl(metrics) if os.path.exists(metrics) else []
     # Each chunk's last row counts (a resume writes the chunks past its checkpoint again).
     times = {r["chunk"]: r["time"] for r in rows if r.get("phase") == "train"}
     total = C.num_chunks(cfg)
