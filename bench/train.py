@@ -1,6 +1,7 @@
 """Training throughput: updates/s and env steps/s for 1..G vmapped agents, and update FLOPs.
 
     python -m bench.train --agents 1,10,40 [key=value ...]      # config overrides as train.py
+    python -m bench.train --agents 5 --trace DIR ...   # and a profiler trace of one chunk
 
 Prints a table and writes bench/results/train-<platform>-<date>.json.
 """
@@ -92,6 +93,7 @@ def measure(
     devices: int,
     count_flops: bool = True,
     barrier: str = "",
+    trace: str = "",
 ) -> dict:
     cfg = dataclasses.replace(
         base, seeds=tuple(range(agents)), progress=False, devices=devices
@@ -115,6 +117,10 @@ def measure(
         runner, m = program.train_chunk(runner)
     jax.block_until_ready(m)
     dt = (time.time() - t0) / chunks
+    if trace:  # one more chunk under the profiler, for bench/xla_profile.py
+        with jax.profiler.trace(os.path.join(trace, f"agents-{agents}")):
+            runner, m = program.train_chunk(runner)
+            jax.block_until_ready(m)
     iters = iters_per_chunk(cfg)
     q, p = cfg.block
     updates = iters // q * p
@@ -158,6 +164,9 @@ class Options:
     barrier: str = opt(
         "", "PEERS:DIR: after compiling, wait until PEERS processes are ready in DIR"
     )
+    trace: str = opt(
+        "", "folder: trace one more chunk per row (read by bench/xla_profile.py)"
+    )
 
 
 def main() -> None:
@@ -172,7 +181,15 @@ def main() -> None:
     for d in args.devices.split(","):
         for g in args.agents.split(","):
             rows.append(
-                measure(base, int(g), args.chunks, int(d), args.flops, args.barrier)
+                measure(
+                    base,
+                    int(g),
+                    args.chunks,
+                    int(d),
+                    args.flops,
+                    args.barrier,
+                    args.trace,
+                )
             )
             # Written after every row: a run cut short keeps the rows it finished.
             path = write_result(
