@@ -217,6 +217,66 @@ def test_status_prices_the_chunks_to_go_at_the_median_of_the_recent_ones(
     assert got.stdout.startswith(f"[study] crssm-dual: chunk 6 of {total}, 10.0 s")
 
 
+def test_expert_parts_split_the_experts_program_into_disjoint_pieces(tmp_path):
+    """expert_part=i,n trains part i of n of the expert contexts, in their order, as
+    experts-part<i>of<n>: the parts of n cover the 20 contexts once, each agent keeps
+    its seed's key (so a part's agents are the whole program's), and only the experts
+    program is split."""
+    space = envs.context_space("walker")
+    every = specs.expert_contexts(space)
+    parts = []
+    for i in (1, 2, 3):
+        opts, _ = study.parse(
+            [
+                "block=walker-features",
+                "programs=experts",
+                f"expert_part={i},3",
+                "seeds=2",
+                f"out={tmp_path}",
+            ]
+        )
+        (p,) = study._selected(opts)
+        assert p.name == f"experts-part{i}of3"
+        cfg = C.parse(study.program_args(opts, p, []))
+        assert cfg.expert_part == (i, 3) and cfg.run_dir.endswith(p.name)
+        got = specs.agent_specs(cfg, space)
+        assert [s.seed for s in got] == [0] * (len(got) // 2) + [42] * (len(got) // 2)
+        parts.append([s.context for s in got[: len(got) // 2]])
+    assert [len(c) for c in parts] == [6, 7, 7]
+    assert sum(parts, []) == every
+    whole = C.parse(["env=walker", "mode=hidden", "setting=experts", "seeds=0"])
+    assert [s.context for s in specs.agent_specs(whole, space)] == every
+    opts, _ = study.parse(
+        ["block=walker-features", "expert_part=1,2", f"out={tmp_path}"]
+    )
+    names = [p.name for p in study._selected(opts)]
+    assert names == ["hidden", "crssm", "concat", "experts-part1of2"]
+    for argv, needle in (
+        (["programs=crssm", "expert_part=1,2"], "which this command does not run"),
+        (["programs=experts", "expert_part=3,2"], "1 <= i <= n <= 20"),
+        (["programs=experts", "expert_part=1,21"], "1 <= i <= n <= 20"),
+        (["programs=experts", "expert_part=2"], "must be i,n"),
+        (["programs=experts", "expert_part=0,2"], "expert_part must be > 0"),
+    ):
+        with pytest.raises(C.ConfigError, match=needle):
+            study.parse(["block=walker-features", *argv, f"out={tmp_path}"])
+    with pytest.raises(C.ConfigError, match="splits setting=experts only"):
+        C.parse(["env=walker", "setting=dual", "expert_part=1,2"])
+
+
+def test_a_study_of_expert_pieces_alone_skips_the_report(tmp_path, capsys):
+    """Expert runs only normalise a block's scores: with no method program evaluated
+    beside them the study says so instead of failing on the report."""
+    run = tmp_path / "experts-part1of2"
+    run.mkdir()
+    argv = ["env=walker", "mode=hidden", "setting=experts", "expert_part=1,2"]
+    (run / "config.json").write_text(C.dumps(C.parse(argv)))
+    opts, _ = study.parse(["block=walker-features", f"out={tmp_path}"])
+    study._report(opts, [str(run)])
+    assert "no report yet" in capsys.readouterr().out
+    assert not (tmp_path / "report").exists()
+
+
 def test_a_second_seed_set_uses_labels_no_other_set_uses():
     b = study.BLOCKS["cartpole-features"]
     opts, _ = study.parse(["seed_set=1", "settings=dual", "out=/tmp/x"])

@@ -132,6 +132,12 @@ class StudyOptions:
     seed_set: int = opt(
         0, "0: the paper's seed labels; k: disjoint ones", between(0, 99)
     )
+    expert_part: tuple[int, ...] = opt(
+        (),
+        "i,n: the experts program trains part i of n of its contexts, as "
+        "experts-part<i>of<n> (pieces that fit a GPU job's time limit)",
+        POS,
+    )
     status: bool = opt(
         False, "print each program's state and training time left, then exit"
     )
@@ -149,7 +155,13 @@ def parse(argv: list[str]) -> tuple[StudyOptions, list[str]]:
         opts = dataclasses.replace(
             opts, out=os.path.join("runs", "study-" + opts.block)
         )
-    for p in _selected(opts):  # every program's config parses
+    chosen = _selected(opts)
+    if opts.expert_part and not any(p.setting == "experts" for p in chosen):
+        raise C.ConfigError(
+            "expert_part= splits the experts program, which this command does not run "
+            "(block=walker-features programs=experts)"
+        )
+    for p in chosen:  # every program's config parses
         C.parse(program_args(opts, p, got.rest))
     files.check_writable(opts.out, "out")
     if opts.keep:
@@ -158,8 +170,14 @@ def parse(argv: list[str]) -> tuple[StudyOptions, list[str]]:
 
 
 def _selected(opts: StudyOptions) -> tuple[Program, ...]:
-    """The programs a study command runs; a seed set k >= 1 names them <name>-set<k>."""
+    """The programs a study command runs; a seed set k >= 1 names them <name>-set<k>,
+    expert_part=i,n the experts program experts-part<i>of<n>."""
     sel = programs(BLOCKS[opts.block], opts.settings, opts.programs)
+    if len(opts.expert_part) == 2:
+        part = "-part{}of{}".format(*opts.expert_part)
+        sel = tuple(
+            p._replace(name=p.name + part) if p.setting == "experts" else p for p in sel
+        )
     k = opts.seed_set
     return tuple(p._replace(name=f"{p.name}-set{k}") for p in sel) if k else sel
 
@@ -181,6 +199,11 @@ def program_args(opts: StudyOptions, p: Program, overrides: list[str]) -> list[s
         f"mode={p.mode}",
         f"setting={p.setting}",
         "seeds=" + ",".join(map(str, seeds)),
+        *(
+            ["expert_part=" + ",".join(map(str, opts.expert_part))]
+            if opts.expert_part and p.setting == "experts"
+            else []
+        ),
         "progress=false",
         f"run_dir={os.path.join(opts.out, p.name)}",
     ]
@@ -297,8 +320,14 @@ def _run_block(opts: StudyOptions, overrides: list[str]) -> dict:
 def _report(opts: StudyOptions, dirs: list[str]) -> None:
     """<out>/report over the evaluated program dirs (kept with keep=), where the
     report's libraries are installed; else the command that makes it elsewhere."""
+    from mjx_dreamer.run import rundir
+
     out, expert = opts.out, BLOCKS[opts.block].expert
     rep = os.path.join(out, "report")
+    if all("experts" in rundir.read_config(d).setting for d in dirs):
+        # Expert runs only normalise: the report needs a method's program beside them.
+        print(f"[study] no report yet: {out} holds no evaluated method program")
+        return
     try:  # an offline GPU host may lack the report's libraries (rliable, matplotlib)
         from mjx_dreamer.analysis import report  # noqa: F401
         from mjx_dreamer.cli import report as report_cli

@@ -211,6 +211,12 @@ class Config:
     seeds: tuple[int, ...] = opt(
         (0,), "seed labels, comma-separated (alias seed): one agent each"
     )
+    expert_part: tuple[int, ...] = opt(
+        (),
+        "setting=experts: i,n trains part i of n of the expert contexts (in their "
+        "order; empty = all)",
+        POS,
+    )
     devices: int = opt(
         0, "devices the agent axis is split over; 0 = all visible", NONNEG
     )
@@ -361,6 +367,24 @@ def _check_context(cfg: Config) -> None:
             )
 
 
+def _check_expert_part(cfg: Config) -> None:
+    """expert_part=i,n: experts only, 1 <= i <= n <= the env's expert contexts."""
+    part = cfg.expert_part
+    if not part:
+        return
+    if "experts" not in cfg.setting:
+        raise ConfigError(
+            f"expert_part={','.join(map(str, part))} splits setting=experts only, "
+            f"not setting={','.join(cfg.setting)}"
+        )
+    count = len({tuple(c) for c in env_contexts.space(cfg.env.name).experts})
+    if len(part) != 2 or not 1 <= part[0] <= part[1] <= count:
+        raise ConfigError(
+            f"expert_part={','.join(map(str, part))} must be i,n with 1 <= i <= n <= "
+            f"{count} ({cfg.env.name}'s expert contexts)"
+        )
+
+
 def validate(cfg: Config) -> Config:
     """Range of every key and cross-field checks; mode=default means the default context only."""
     for s in cfg.setting:
@@ -414,6 +438,7 @@ def validate(cfg: Config) -> Config:
             f"env.dynamics=carl is CartPole's analytic step; {cfg.env.name} has only mjx"
         )
     _check_context(cfg)
+    _check_expert_part(cfg)
     if cfg.prefill_iters * cfg.env.num_envs > cfg.capacity:
         raise ConfigError(
             f"the prefill needs {cfg.prefill_iters * cfg.env.num_envs} replay rows per "

@@ -3,7 +3,8 @@
 Every reader of a run's per-agent arrays (training metrics' ``per_agent`` lists,
 checkpoint leaves [G, ...], eval rows, study.json's convergence, dreams' agent=) indexes
 agents in this order: setting-major, then seed, and for ``setting=experts`` the env's
-unique expert contexts (docs/method.md 10.5) within each seed.
+unique expert contexts (docs/method.md 10.5; those of part ``expert_part=i,n``) within
+each seed.
 """
 
 from __future__ import annotations
@@ -27,15 +28,27 @@ def expert_contexts(space: contexts.ContextSpace) -> list[tuple[float, ...]]:
     return list(dict.fromkeys(tuple(float(v) for v in c) for c in space.experts))
 
 
+def expert_part(
+    space: contexts.ContextSpace, part: tuple[int, ...] = ()
+) -> list[tuple[float, ...]]:
+    """Part i of n = part of expert_contexts, contiguous in their order (all if empty)."""
+    ctx = expert_contexts(space)
+    if not part:
+        return ctx
+    i, n = part
+    return ctx[(i - 1) * len(ctx) // n : i * len(ctx) // n]
+
+
 def agent_specs(cfg: C.Config, space: contexts.ContextSpace | None = None):
     """Every agent of the batch [G] as AgentSpec (space: the env's, by default)."""
     space = space or contexts.space(cfg.env.name)
     specs = []
     for setting in cfg.setting:
         for seed in cfg.seeds:
-            if setting == "experts":  # one agent per unique expert context
+            if setting == "experts":  # one agent per unique expert context (of a part)
                 specs += [
-                    AgentSpec("specific", seed, c) for c in expert_contexts(space)
+                    AgentSpec("specific", seed, c)
+                    for c in expert_part(space, cfg.expert_part)
                 ]
             elif setting == "specific":
                 specs.append(AgentSpec(setting, seed, tuple(cfg.env.context)))
