@@ -37,6 +37,11 @@ class ContextSpace:
     def dim(self) -> int:
         return len(self.names)
 
+    @property
+    def unique_experts(self) -> list[tuple[float, ...]]:
+        """The expert contexts without repeats, in their listed order ([20] of C)."""
+        return list(dict.fromkeys(tuple(float(v) for v in c) for c in self.experts))
+
     def normalize(self, context):
         """Physical [..., C] -> normalised [..., C]; the train range maps to [-1, 1]."""
         import jax.numpy as jnp

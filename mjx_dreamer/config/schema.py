@@ -377,7 +377,7 @@ def _check_expert_part(cfg: Config) -> None:
             f"expert_part={','.join(map(str, part))} splits setting=experts only, "
             f"not setting={','.join(cfg.setting)}"
         )
-    count = len({tuple(c) for c in env_contexts.space(cfg.env.name).experts})
+    count = len(env_contexts.space(cfg.env.name).unique_experts)
     if len(part) != 2 or not 1 <= part[0] <= part[1] <= count:
         raise ConfigError(
             f"expert_part={','.join(map(str, part))} must be i,n with 1 <= i <= n <= "

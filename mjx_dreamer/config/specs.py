@@ -25,7 +25,7 @@ class AgentSpec(NamedTuple):
 
 def expert_contexts(space: contexts.ContextSpace) -> list[tuple[float, ...]]:
     """The env's expert contexts without repeats, in their listed order ([20] of C)."""
-    return list(dict.fromkeys(tuple(float(v) for v in c) for c in space.experts))
+    return space.unique_experts
 
 
 def expert_part(
