@@ -1,10 +1,12 @@
-"""claims.py: verdicts from both intervals, outlier seeds, replication across seed sets."""
+"""claims.py and claims_md.py: verdicts from both intervals, outlier seeds, unequal seed
+counts, replication across seed sets."""
 
 import numpy as np
 import pytest
 
 from mjx_dreamer import config as C
 from mjx_dreamer.analysis import claims as cl
+from mjx_dreamer.analysis import claims_md
 
 # Direct rliable calls below: arch's "random_state is deprecated" is not ours.
 pytestmark = pytest.mark.filterwarnings("ignore:random_state:FutureWarning")
@@ -62,7 +64,7 @@ def test_claims_read_a_reports_scores_as_study_did():
     r = got[("training on many contexts helps", "dual", "E")]
     assert (r["poi"], r["seed_lo"], r["seed_hi"]) == pytest.approx((1.0, 1.0, 1.0))
     assert r["x_per_seed"]["seeds"] == [f"row {i}" for i in range(5)]  # no labels
-    md = cl.claims_markdown(cl.claims(scores, 200))
+    md = claims_md.claims_markdown(cl.claims(scores, 200))
     assert md.count("| cartpole-features | dual |") == len(got) - 1
     assert "## Replication" not in md  # no seed sets given
 
@@ -95,7 +97,7 @@ def test_one_outlier_seed_carries_only_the_stratified_verdict():
     assert w["removed"] == {"x": [], "y": [0]}
     assert (w["x_seeds"], w["y_seeds"], w["poi"]) == (9, 9, 0.5)
     assert w["verdict"] == "unresolved"
-    md = cl.claims_markdown([row])
+    md = claims_md.claims_markdown([row])
     assert "**0: 0.426**, 42: 0.858" in md  # the outlier seed, named by its label
     without = md.split("## Without outlier seeds", 1)[1]
     assert "| hidden 0 | 9 vs 9 |" in without
@@ -117,7 +119,7 @@ def test_outlier_rule_uses_scaled_mads_and_a_zero_mad_guard():
     clean["comparisons"][1]["seeds"] = C.SEED_LABELS[1:]
     (row,) = cl.claims(clean, 100)
     assert row["without_outliers"] is None
-    assert "No seed is flagged." in cl.claims_markdown([row])
+    assert "No seed is flagged." in claims_md.claims_markdown([row])
 
 
 def _set(labels, good, bad, concat):
@@ -160,7 +162,7 @@ def test_replication_across_two_seed_sets():
     r = got[("cRSSM > hidden", "dual", "I")]  # agreeing, but on unresolved
     assert {v["verdict"] for v in r["sets"]} == {r["verdict"]} == {"unresolved"}
     assert r["replicated"] is False
-    md = cl.claims_markdown(list(got.values()))
+    md = claims_md.claims_markdown(list(got.values()))
     rep = md.split("## Replication across seed sets", 1)[1]
     assert "| claim | where | set 0 | set 1 | pooled | replicated |" in rep
     held = "holds (1.00, 5 seeds)"
@@ -191,4 +193,29 @@ def test_iqm_difference_can_oppose_the_poi_and_is_marked():
     assert row["verdict"] == "reversed" and row["poi"] == pytest.approx(1 / 3, abs=0.01)
     assert row["iqm_diff"]["verdict"] == "holds"
     assert row["iqm_diff"]["diff"] == pytest.approx(0.1, abs=0.02)
-    assert "holds (**opposes the POI**)" in cl.claims_markdown(cl.claims(scores, 200))
+    assert "holds (**opposes the POI**)" in claims_md.claims_markdown(
+        cl.claims(scores, 200)
+    )
+
+
+def test_unequal_seed_counts_get_the_claim_over_all_seeds():
+    """cRSSM has 10 seeds, its first five below hidden's five and its last five above:
+    the claim cut to the first five is reversed, over all ten it is unresolved (P = 1/2
+    per context), and claims.md shows both; equal counts add nothing."""
+    rng = np.random.default_rng(3)
+    draw = lambda lo: rng.uniform(lo, lo + 0.1, (5, 12))
+    x = np.concatenate([draw(0.3), draw(0.7)])
+    scores = {
+        "comparisons": [_comparison("crssm", x), _comparison("hidden", draw(0.5))]
+    }
+    row = _rows(scores)[("cRSSM > hidden", "dual", "E")]
+    assert row["seeds"] == 5 and row["poi"] == 0.0 and row["verdict"] == "reversed"
+    w = row["all_seeds"]
+    assert (w["x_seeds"], w["y_seeds"], w["poi"]) == (10, 5, 0.5)
+    assert w["verdict"] == "unresolved"
+    section = claims_md.claims_markdown([row]).split("## All seeds where", 1)[1]
+    assert "| 10 vs 5 | 0.50 [" in section and "| unresolved | reversed |" in section
+    scores["comparisons"][0]["scores"] = x[:5].tolist()
+    (same,) = [r for r in cl.claims(scores, 100) if r["region"] == "E"]
+    assert same["all_seeds"] is None
+    assert "## All seeds where" not in claims_md.claims_markdown([same])

@@ -60,7 +60,7 @@ def parse(argv: list[str]) -> tuple[list[str], ReportOptions]:
 
 def run(parsed: tuple[list[str], ReportOptions]) -> int:
     """Build the report and its claims."""
-    from mjx_dreamer.analysis import claims, report
+    from mjx_dreamer.analysis import claims_md, report
 
     paths, o = parsed
     try:
@@ -81,7 +81,7 @@ def run(parsed: tuple[list[str], ReportOptions]) -> int:
             print(note.replace("WARNING ", "warning: ", 1), file=sys.stderr)
     common.say(f"report: {o.out}/table.md ({len(out['cells'])} cells)")
     with open(os.path.join(o.out, "scores.json")) as f:
-        path = claims.write(o.out, json.load(f), o.reps, o.seed)
+        path = claims_md.write(o.out, json.load(f), o.reps, o.seed)
     common.say(f"claims: {path}")
     return common.OK
 
