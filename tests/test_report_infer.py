@@ -66,9 +66,10 @@ def test_inferred_rows_get_their_own_tables_and_leave_table_1(tmp_path):
     labels = [ln.split("|")[1].strip() for ln in lines[2:]]
     assert labels == ["crssm inferred", "crssm given", "hidden"]
     iqm = {
-        lab: float(ln.split("|")[2].split()[0])
+        lab: float(ln.split("|")[3].split()[0])
         for lab, ln in zip(labels, lines[2:], strict=True)
     }
+    assert [ln.split("|")[2].strip() for ln in lines[2:]] == ["3", "3", "3"]
     # Returns halved with the context inferred: the expert-normalised IQM drops.
     assert iqm["crssm inferred"] < iqm["crssm given"]
     summary = json.loads((b / "inference.json").read_text())
@@ -84,3 +85,16 @@ def test_inferred_rows_get_their_own_tables_and_leave_table_1(tmp_path):
     res2 = report.build_report(files, str(tmp_path / "c"), reps=50, spaces=SPACES)
     assert res2["cells"] == plain["cells"]
     assert res2["inferred"]["rows"] == res["inferred"]["rows"]
+    # Inferred for one seed only: its given row scores that agent alone, not all three.
+    for f in sorted(runs.rglob(INFER_FILE))[1:]:
+        f.unlink()
+    report.build_report([str(runs)], str(tmp_path / "d"), reps=50, spaces=SPACES)
+    md = (tmp_path / "d" / "inference.md").read_text()
+    table = md.split("## cartpole features, trained single_1\n\n", 1)[1]
+    rows = [ln.split("|") for ln in table.split("\n\n", 1)[0].splitlines()[2:]]
+    assert [(r[1].strip(), r[2].strip()) for r in rows] == [
+        ("crssm inferred", "1"),
+        ("crssm given", "1"),
+        ("hidden", "3"),
+    ]
+    assert float(rows[0][3].split()[0]) < float(rows[1][3].split()[0])

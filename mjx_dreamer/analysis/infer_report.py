@@ -66,11 +66,19 @@ def _fmt(v) -> str:
 
 
 def _scores(inferred, given, space, setting, experts, tie, policy, reps, seed):
-    """{(label, region): (IQM, lo, hi)} for inferred / given / hidden agents."""
+    """{(label, region): (IQM, lo, hi, seeds)} for inferred / given / hidden agents.
+
+    A method's given-context rows are cut to the seeds it was inferred with, so that
+    both rows score the same agents (inference may have run on some programs only).
+    """
     groups = {}
     for m in SHOWN:
         groups[f"{m} inferred"] = (inferred, m)
-        groups[f"{m} given"] = (given, m)
+        seeds = {
+            r["seed"] for r in inferred if (r["mode"], r["setting"]) == (m, setting)
+        }
+        same = [r for r in given if r.get("mode") != m or r.get("seed") in seeds]
+        groups[f"{m} given"] = (same, m)
     groups["hidden"] = (given, "hidden")
     out = {}
     for label, (rows, m) in groups.items():
@@ -80,8 +88,13 @@ def _scores(inferred, given, space, setting, experts, tie, policy, reps, seed):
         for region in sc.REGIONS:
             x = c.region_scores(region)
             if x.size:
-                out[(label, region)] = iv.iqm_ci({"x": x}, reps, seed)["x"]
+                out[(label, region)] = (*iv.iqm_ci({"x": x}, reps, seed)["x"], len(x))
     return out
+
+
+def _seeds(cells: dict, label: str, regions: list[str]) -> int:
+    """The number of agents (seeds) behind a row of the scores table."""
+    return max(cells[(label, g)][3] for g in regions if (label, g) in cells)
 
 
 def _has(rows, mode, setting) -> bool:
@@ -123,8 +136,8 @@ def write(out_dir, inferred, given, spaces, experts, tie, policy, reps, seed) ->
         "# Context inferred by the world model",
         "",
         "Expert-normalised IQM [95% stratified-bootstrap CI] over seeds x contexts of the "
-        "same agents with the context inferred (context=inferred) and given, and of "
-        "hidden-context agents; error = mean |estimate - true| after the episode's last "
+        "same agents with the context inferred (context=inferred) and given (its seeds "
+        "cut to those inferred), and of hidden-context agents; error = mean |estimate - true| after the episode's last "
         "observed step, over episodes and contexts of the region.",
         "",
     ]
@@ -140,11 +153,11 @@ def write(out_dir, inferred, given, spaces, experts, tie, policy, reps, seed) ->
         labels = list(dict.fromkeys(k[0] for k in cells))
         md += [f"## {env} {obs}, trained {setting}", ""]
         md += [
-            "| method | " + " | ".join(regions) + " |",
-            "|---|" + "---|" * len(regions),
+            "| method | seeds | " + " | ".join(regions) + " |",
+            "|---|---|" + "---|" * len(regions),
         ]
         md += [
-            f"| {lab} | "
+            f"| {lab} | {_seeds(cells, lab, regions)} | "
             + " | ".join(_fmt(cells.get((lab, g))) for g in regions)
             + " |"
             for lab in labels
