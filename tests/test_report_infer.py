@@ -1,5 +1,6 @@
 """The report's context=inferred part on synthetic rows (numpy only, a few seconds)."""
 
+import gzip
 import json
 import os
 
@@ -85,8 +86,16 @@ def test_inferred_rows_get_their_own_tables_and_leave_table_1(tmp_path):
     res2 = report.build_report(files, str(tmp_path / "c"), reps=50, spaces=SPACES)
     assert res2["cells"] == plain["cells"]
     assert res2["inferred"]["rows"] == res["inferred"]["rows"]
+    # A kept results folder holds infer.jsonl.gz: found as the plain file was.
+    for f in runs.rglob(INFER_FILE):
+        with open(f, "rb") as src, gzip.open(f"{f}.gz", "wb") as dst:
+            dst.write(src.read())
+        f.unlink()
+    res3 = report.build_report([str(runs)], str(tmp_path / "e"), reps=50, spaces=SPACES)
+    assert res3["inferred"]["rows"] == res["inferred"]["rows"]
+    assert (tmp_path / "e" / "inference.md").read_text() == md
     # Inferred for one seed only: its given row scores that agent alone, not all three.
-    for f in sorted(runs.rglob(INFER_FILE))[1:]:
+    for f in sorted(runs.rglob(INFER_FILE + ".gz"))[1:]:
         f.unlink()
     report.build_report([str(runs)], str(tmp_path / "d"), reps=50, spaces=SPACES)
     md = (tmp_path / "d" / "inference.md").read_text()

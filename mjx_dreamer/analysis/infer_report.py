@@ -10,6 +10,7 @@ physical, by region and by observed steps), ``infer_error_<env>_<obs>_<setting>.
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
 import warnings
@@ -39,17 +40,19 @@ def split_rows(rows: list[dict]) -> tuple[list[dict], list[dict]]:
 
 
 def find_rows(paths: list[str]) -> tuple[list[dict], list[str]]:
-    """infer.jsonl rows under the run dirs among `paths` (searched recursively)."""
+    """infer.jsonl rows under the run dirs among `paths` (searched recursively); a
+    kept results folder's infer.jsonl.gz where a folder has no plain one."""
     files = []
     for p in paths:
         if os.path.isdir(p):
             for root, _, names in sorted(os.walk(p)):
-                files += [
-                    os.path.join(root, n) for n in sorted(names) if n == INFER_FILE
-                ]
+                for n in (INFER_FILE, INFER_FILE + ".gz"):
+                    if n in names:
+                        files.append(os.path.join(root, n))
+                        break
     rows = []
     for f in files:
-        with open(f) as fh:
+        with (gzip.open if f.endswith(".gz") else open)(f, "rt") as fh:
             rows += [json.loads(ln) for ln in fh if ln.strip()]
     return rows, files
 
