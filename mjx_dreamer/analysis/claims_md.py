@@ -76,7 +76,8 @@ either method (each keeps all its other seeds, not cut to the smaller count).
 
 def claims_markdown(rows: list[dict]) -> str:
     """claims.md: the rules, the claims table, per-seed means with outliers, the
-    verdicts without outlier seeds and, with seed sets, per set and pooled."""
+    verdicts without outlier seeds, over all seeds where the seed counts differ and,
+    with seed sets, per set and pooled."""
     body = [
         [r["claim"], f"{r['env']}-{r['obs']}", r["setting"], r["region"]]
         + [r["seeds"], _interval(r), r["verdict"], *_iqm_cells(r)]
