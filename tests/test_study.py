@@ -141,7 +141,7 @@ def test_convergence_of_an_experts_program_follows_the_agent_order(tmp_path):
     within the setting: convergence names each agent's seed and context in that order."""
     cfg = C.parse(["env=walker", "mode=hidden", "setting=experts", "seeds=0,42"])
     (tmp_path / "config.json").write_text(C.dumps(cfg))
-    experts = specs.expert_contexts(envs.context_space("walker"))
+    experts = envs.context_space("walker").unique_experts
     assert len(experts) == 20
     returns = [float(i) for i in range(40)]  # agent i returns i
     rows = [{"phase": "train", "env_steps": 4000, "per_agent": {"env/return": returns}}]
@@ -223,7 +223,7 @@ def test_expert_parts_split_the_experts_program_into_disjoint_pieces(tmp_path):
     its seed's key (so a part's agents are the whole program's), and only the experts
     program is split."""
     space = envs.context_space("walker")
-    every = specs.expert_contexts(space)
+    every = space.unique_experts
     parts = []
     for i in (1, 2, 3):
         opts, _ = study.parse(

@@ -23,16 +23,11 @@ class AgentSpec(NamedTuple):
     context: tuple[float, ...] | None  # the single context of setting=specific
 
 
-def expert_contexts(space: contexts.ContextSpace) -> list[tuple[float, ...]]:
-    """The env's expert contexts without repeats, in their listed order ([20] of C)."""
-    return space.unique_experts
-
-
 def expert_part(
     space: contexts.ContextSpace, part: tuple[int, ...] = ()
 ) -> list[tuple[float, ...]]:
-    """Part i of n = part of expert_contexts, contiguous in their order (all if empty)."""
-    ctx = expert_contexts(space)
+    """Part i of n of space.unique_experts, contiguous in their order (all if empty)."""
+    ctx = space.unique_experts
     if not part:
         return ctx
     i, n = part
