@@ -10,7 +10,6 @@ physical, by region and by observed steps), ``infer_error_<env>_<obs>_<setting>.
 
 from __future__ import annotations
 
-import gzip
 import json
 import os
 import warnings
@@ -19,6 +18,7 @@ import numpy as np
 
 from mjx_dreamer.analysis import intervals as iv
 from mjx_dreamer.analysis import scoring as sc
+from mjx_dreamer.run.files import read_jsonl
 
 INFER_FILE = "infer.jsonl"
 SHOWN = ("crssm", "concat")  # methods that can infer, in table order
@@ -50,11 +50,7 @@ def find_rows(paths: list[str]) -> tuple[list[dict], list[str]]:
                     if n in names:
                         files.append(os.path.join(root, n))
                         break
-    rows = []
-    for f in files:
-        with (gzip.open if f.endswith(".gz") else open)(f, "rt") as fh:
-            rows += [json.loads(ln) for ln in fh if ln.strip()]
-    return rows, files
+    return [r for f in files for r in read_jsonl(f)], files
 
 
 def _arr(x) -> np.ndarray:
@@ -140,8 +136,9 @@ def write(out_dir, inferred, given, spaces, experts, tie, policy, reps, seed) ->
         "",
         "Expert-normalised IQM [95% stratified-bootstrap CI] over seeds x contexts of the "
         "same agents with the context inferred (context=inferred) and given (its seeds "
-        "cut to those inferred), and of hidden-context agents; error = mean |estimate - true| after the episode's last "
-        "observed step, over episodes and contexts of the region.",
+        "cut to those inferred), and of hidden-context agents; error = mean |estimate - "
+        "true| after the episode's last observed step, over episodes and contexts of the "
+        "region.",
         "",
     ]
     groups = sorted({(r["env"], r["obs"], r["setting"]) for r in inferred})

@@ -12,6 +12,7 @@ crash-consistency tests (tests/test_crash.py) stop a run at each write in turn.
 
 from __future__ import annotations
 
+import gzip
 import hashlib
 import json
 import os
@@ -291,5 +292,6 @@ class JsonlWriter:
 
 
 def read_jsonl(path: str) -> list[dict]:
-    with open(path) as f:
+    """Rows of a .jsonl file, or of a .jsonl.gz one (results/ keeps them gzipped)."""
+    with (gzip.open if path.endswith(".gz") else open)(path, "rt") as f:
         return [json.loads(line) for line in f if line.strip()]
