@@ -264,6 +264,37 @@ def test_expert_parts_split_the_experts_program_into_disjoint_pieces(tmp_path):
         C.parse(["env=walker", "setting=dual", "expert_part=1,2"])
 
 
+def test_seed_parts_split_every_program_into_disjoint_seed_pieces(tmp_path):
+    """seed_part=i,n trains part i of n of each program's seeds as <name>-seeds<i>of<n>:
+    the parts cover the seeds once, in order, the experts' own 5 seeds included."""
+    got: dict[str, list[int]] = {}
+    for i in (1, 2, 3):
+        opts, _ = study.parse(
+            ["block=walker-features", f"seed_part={i},3", f"out={tmp_path}"]
+        )
+        sel = study._selected(opts)
+        assert [p.name for p in sel] == [
+            f"{n}-seeds{i}of3" for n in ("hidden", "crssm", "concat", "experts")
+        ]
+        for p in sel:
+            cfg = C.parse(study.program_args(opts, p, []))
+            assert cfg.run_dir.endswith(p.name)
+            got.setdefault(p.name.split("-")[0], []).append(list(cfg.seeds))
+    assert got["crssm"] == [
+        list(C.SEED_LABELS[a:b]) for a, b in ((0, 4), (4, 7), (7, 10))
+    ]
+    assert got["experts"] == [
+        list(C.SEED_LABELS[a:b]) for a, b in ((0, 2), (2, 4), (4, 5))
+    ]
+    for argv, needle in (
+        (["seed_part=3,2"], "1 <= i <= n <= 5"),
+        (["programs=crssm", "seed_part=1,11"], "1 <= i <= n <= 10"),
+        (["programs=crssm", "seed_part=2"], "must be i,n"),
+    ):
+        with pytest.raises(C.ConfigError, match=needle):
+            study.parse(["block=walker-features", *argv, f"out={tmp_path}"])
+
+
 def test_a_study_of_expert_pieces_alone_skips_the_report(tmp_path, capsys):
     """Expert runs only normalise a block's scores: with no method program evaluated
     beside them the study says so instead of failing on the report."""

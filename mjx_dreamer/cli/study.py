@@ -138,6 +138,12 @@ class StudyOptions:
         "experts-part<i>of<n> (pieces that fit a GPU job's time limit)",
         POS,
     )
+    seed_part: tuple[int, ...] = opt(
+        (),
+        "i,n: each program trains part i of n of its seeds, as <name>-seeds<i>of<n> "
+        "(pieces that fit a GPU job's time limit; the report pools the parts)",
+        POS,
+    )
     status: bool = opt(
         False, "print each program's state and training time left, then exit"
     )
@@ -161,6 +167,8 @@ def parse(argv: list[str]) -> tuple[StudyOptions, list[str]]:
             "expert_part= splits the experts program, which this command does not run "
             "(block=walker-features programs=experts)"
         )
+    if opts.seed_part:
+        _check_seed_part(opts, chosen)
     for p in chosen:  # every program's config parses
         C.parse(program_args(opts, p, got.rest))
     files.check_writable(opts.out, "out")
@@ -169,14 +177,36 @@ def parse(argv: list[str]) -> tuple[StudyOptions, list[str]]:
     return opts, got.rest
 
 
+def _check_seed_part(opts: StudyOptions, chosen: tuple[Program, ...]) -> None:
+    """seed_part=i,n: 1 <= i <= n <= every chosen program's seed count."""
+    fewest = min(_seed_count(opts, p) for p in chosen)
+    i, n = opts.seed_part if len(opts.seed_part) == 2 else (0, 0)
+    if not 1 <= i <= n <= fewest:
+        raise C.ConfigError(
+            f"seed_part={','.join(map(str, opts.seed_part))} must be i,n with "
+            f"1 <= i <= n <= {fewest} (the fewest seeds of a program it runs)"
+        )
+
+
+def _seed_count(opts: StudyOptions, p: Program) -> int:
+    """Seeds of one program: seeds=, capped by the program's own count (experts' 5)."""
+    return min(p.seeds, opts.seeds) if p.seeds else opts.seeds
+
+
 def _selected(opts: StudyOptions) -> tuple[Program, ...]:
     """The programs a study command runs; a seed set k >= 1 names them <name>-set<k>,
-    expert_part=i,n the experts program experts-part<i>of<n>."""
+    expert_part=i,n the experts program experts-part<i>of<n>, seed_part=i,n every
+    program <name>-seeds<i>of<n>."""
     sel = programs(BLOCKS[opts.block], opts.settings, opts.programs)
     if len(opts.expert_part) == 2:
         part = "-part{}of{}".format(*opts.expert_part)
         sel = tuple(
             p._replace(name=p.name + part) if p.setting == "experts" else p for p in sel
+        )
+    if len(opts.seed_part) == 2:
+        sel = tuple(
+            p._replace(name=p.name + "-seeds{}of{}".format(*opts.seed_part))
+            for p in sel
         )
     k = opts.seed_set
     return tuple(p._replace(name=f"{p.name}-set{k}") for p in sel) if k else sel
@@ -187,9 +217,12 @@ def program_args(opts: StudyOptions, p: Program, overrides: list[str]) -> list[s
     b = BLOCKS[opts.block]
     # A program's own seed count (the experts' 5) caps seeds=, so that seeds= with
     # seed_set= can split the 100-agent experts program into pieces (docs/study.md).
-    seeds = C.seed_labels(
-        opts.seed_set, min(p.seeds, opts.seeds) if p.seeds else opts.seeds
-    )
+    seeds = C.seed_labels(opts.seed_set, _seed_count(opts, p))
+    if len(opts.seed_part) == 2:  # contiguous parts, the first ones one seed longer
+        i, n = opts.seed_part
+        q, r = divmod(len(seeds), n)
+        start = (i - 1) * q + min(i - 1, r)
+        seeds = seeds[start : start + q + (i <= r)]
     # model=study unless the overrides name another preset (the CPU protocol: model=cpu).
     preset = [] if any(a.startswith("model=") for a in overrides) else ["model=study"]
     args = [
