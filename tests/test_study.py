@@ -11,7 +11,7 @@ import envs
 from mjx_dreamer import config as C
 from mjx_dreamer.agent.context import method
 from mjx_dreamer.cli import dream as dream_cli
-from mjx_dreamer.cli import study
+from mjx_dreamer.cli import study, study_keep
 from mjx_dreamer.cli import study_extras as extras
 from mjx_dreamer.config import specs
 from mjx_dreamer.run import files
@@ -306,6 +306,45 @@ def test_a_study_of_expert_pieces_alone_skips_the_report(tmp_path, capsys):
     study._report(opts, [str(run)])
     assert "no report yet" in capsys.readouterr().out
     assert not (tmp_path / "report").exists()
+
+
+def test_keep_adds_a_fresh_out_folders_programs_to_the_kept_ones(tmp_path, monkeypatch):
+    """A slice run from an empty out= (a new clone, a GPU host) into a keep= folder that
+    holds earlier programs: study.json and the report keep them beside the new one."""
+    from mjx_dreamer.cli import report as report_cli
+
+    out, kept = tmp_path / "out", tmp_path / "kept"
+    cfg = C.dumps(C.parse(["env=cartpole", "mode=hidden", "setting=dual"]))
+    for folder, name, file in (
+        (kept, "old", "eval.jsonl.gz"),
+        (out, "new", "eval.jsonl"),
+    ):
+        (folder / name).mkdir(parents=True)
+        (folder / name / "config.json").write_text(cfg)
+        (folder / name / file).write_bytes(b"")
+    (kept / "report").mkdir()  # not a program
+    old = {"programs": {"old": {"train_seconds": 7.0}}, "devices": [{"device": "H100"}]}
+    json.dump(old | {"seeds": 10}, open(kept / "study.json", "w"))
+    log = {"programs": {"new": {"train_seconds": 2.0}}, "devices": [{"device": "cpu"}]}
+    json.dump(log | {"seeds": 5}, open(out / "study.json", "w"))
+    calls = []
+    monkeypatch.setattr(report_cli, "main", lambda argv: calls.append(argv) or 0)
+    opts, _ = study.parse(["block=cartpole-features", f"out={out}", f"keep={kept}"])
+    study_keep.keep(str(out / "new"), str(kept / "new"))
+    for _ in range(2):  # a rerun adds nothing twice
+        study._report(opts, [str(out / "new")])
+    merged = json.load(open(kept / "study.json"))
+    assert merged["programs"] == {"old": {"train_seconds": 7.0}} | log["programs"]
+    assert merged["devices"] == [{"device": "H100"}, {"device": "cpu"}]
+    assert merged["seeds"] == 5  # the last command's
+    assert (kept / "new" / "eval.jsonl.gz").exists()
+    assert calls[0] == [str(out / "new"), "expert=max", f"out={out / 'report'}"]
+    assert calls[1] == [
+        str(kept / "new"),
+        str(kept / "old"),
+        "expert=max",
+        f"out={kept / 'report'}",
+    ]
 
 
 def test_a_second_seed_set_uses_labels_no_other_set_uses():

@@ -11,7 +11,6 @@ program (a program with a checkpoint resumes training bit-exactly).
 from __future__ import annotations
 
 import dataclasses
-import gzip
 import json
 import os
 import shutil
@@ -21,6 +20,7 @@ from typing import NamedTuple
 from mjx_dreamer import config as C
 from mjx_dreamer.cli import common, study_status
 from mjx_dreamer.cli import study_extras as extras
+from mjx_dreamer.cli.study_keep import evaluated_dirs, keep, keep_log
 from mjx_dreamer.config import options
 from mjx_dreamer.config.options import NONNEG, POS, at_least, between, opt
 from mjx_dreamer.run import files
@@ -341,7 +341,7 @@ def _run_block(opts: StudyOptions, overrides: list[str]) -> dict:
         if opts.keep:
             keep(d, os.path.join(opts.keep, p.name))
             extras.keep_dreams(d, os.path.join(opts.keep, p.name))
-            keep(out, opts.keep, ("study.json",))
+            keep_log(out, opts.keep)
     # The report covers every evaluated program in out (slices run earlier too).
     _report(
         opts, [os.path.join(out, n) for n in sorted(os.listdir(out)) if evaluated(n)]
@@ -351,8 +351,9 @@ def _run_block(opts: StudyOptions, overrides: list[str]) -> dict:
 
 
 def _report(opts: StudyOptions, dirs: list[str]) -> None:
-    """<out>/report over the evaluated program dirs (kept with keep=), where the
-    report's libraries are installed; else the command that makes it elsewhere."""
+    """<out>/report over the evaluated program dirs, and with keep= that folder's report
+    over every program it holds, where the report's libraries are installed; else the
+    command that makes it elsewhere."""
     from mjx_dreamer.run import rundir
 
     out, expert = opts.out, BLOCKS[opts.block].expert
@@ -370,9 +371,20 @@ def _report(opts: StudyOptions, dirs: list[str]) -> None:
         return
     if report_cli.main([*dirs, f"expert={expert}", f"out={rep}"]) != 0:
         raise ValueError(f"the report refused the runs in {out} (its error is above)")
-    if opts.keep:
-        keep(out, opts.keep, ("study.json",))
+    if not opts.keep:
+        return
+    keep_log(out, opts.keep)
+    kept, name = evaluated_dirs(opts.keep), os.path.basename
+    if sorted(map(name, kept)) == sorted(map(name, dirs)):
         shutil.copytree(rep, os.path.join(opts.keep, "report"), dirs_exist_ok=True)
+        return
+    # keep= holds programs that out does not (a block run in pieces from fresh out
+    # folders): its report covers them all.
+    args = [*kept, f"expert={expert}", f"out={os.path.join(opts.keep, 'report')}"]
+    if report_cli.main(args) != 0:
+        raise ValueError(
+            f"the report refused the runs in {opts.keep} (its error is above)"
+        )
 
 
 def _raise_failed(failed: list[str], log_path: str) -> None:
@@ -382,26 +394,6 @@ def _raise_failed(failed: list[str], log_path: str) -> None:
             f"{', '.join(failed)} failed (why: study.json's *_error; rerunning the "
             f"command retries them): {log_path}"
         )
-
-
-KEPT = ("config.json", "eval.jsonl", "metrics.jsonl", "infer.jsonl")
-
-
-def keep(src: str, dst: str, names=KEPT):
-    """Copy a run's small result files to dst, the .jsonl ones gzipped (no checkpoint)."""
-    os.makedirs(dst, exist_ok=True)
-    for name in names:
-        path = os.path.join(src, name)
-        if not os.path.exists(path):
-            continue
-        if name.endswith(".jsonl"):
-            with (
-                open(path, "rb") as f,
-                gzip.open(os.path.join(dst, name + ".gz"), "wb") as g,
-            ):
-                shutil.copyfileobj(f, g)
-        else:
-            shutil.copy(path, os.path.join(dst, name))
 
 
 def _device() -> dict:

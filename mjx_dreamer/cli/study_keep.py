@@ -1,0 +1,68 @@
+"""What study.py's keep= folder gets (docs/study.md): each finished program's small files,
+a study.json that adds this out folder's records to the folder's own, and the report over
+every program the folder holds, so that a block run in pieces from fresh out folders (a
+new clone, a GPU host) adds to the kept results instead of replacing them."""
+
+from __future__ import annotations
+
+import gzip
+import json
+import os
+import shutil
+
+from mjx_dreamer.run import files
+
+KEPT = ("config.json", "eval.jsonl", "metrics.jsonl", "infer.jsonl")
+LOG = "study.json"
+
+
+def keep(src: str, dst: str, names=KEPT) -> None:
+    """Copy a run's small result files to dst, the .jsonl ones gzipped (no checkpoint)."""
+    os.makedirs(dst, exist_ok=True)
+    for name in names:
+        path = os.path.join(src, name)
+        if not os.path.exists(path):
+            continue
+        if name.endswith(".jsonl"):
+            with (
+                open(path, "rb") as f,
+                gzip.open(os.path.join(dst, name + ".gz"), "wb") as g,
+            ):
+                shutil.copyfileobj(f, g)
+        else:
+            shutil.copy(path, os.path.join(dst, name))
+
+
+def merged_log(kept: dict, log: dict) -> dict:
+    """The kept study.json with an out folder's log over it: every program of either
+    (the out folder's record where both have one), the devices of both in order."""
+    merged = {
+        **kept,
+        **{k: v for k, v in log.items() if k not in ("programs", "devices")},
+    }
+    merged["programs"] = {**kept.get("programs", {}), **log.get("programs", {})}
+    devices = list(kept.get("devices", []))
+    merged["devices"] = devices + [
+        d for d in log.get("devices", []) if d not in devices
+    ]
+    return merged
+
+
+def keep_log(out: str, dst: str) -> None:
+    """Merge out's study.json into dst's (merged_log), written atomically."""
+    read = lambda d: (
+        json.load(open(p)) if os.path.exists(p := os.path.join(d, LOG)) else {}
+    )
+    merged = merged_log(read(dst), read(out))
+    text = json.dumps(merged, indent=1) + "\n"
+    files.atomic_write(os.path.join(dst, LOG), text.encode())
+
+
+def evaluated_dirs(folder: str) -> list[str]:
+    """The program folders in folder with an eval.jsonl or a kept eval.jsonl.gz, sorted."""
+    has = lambda d: any(
+        os.path.exists(os.path.join(folder, d, n))
+        for n in ("eval.jsonl", "eval.jsonl.gz")
+    )
+    names = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
+    return [os.path.join(folder, n) for n in names if has(n)]
