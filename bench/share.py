@@ -1,13 +1,16 @@
 """Independent programs sharing one device: k training processes at once against one alone.
 
     python -m bench.share --procs 1,2,3 --agents 30 [key=value ...]   # config overrides as train.py
+    python -m bench.share --procs 1,2 --pin --agents 5 model=cpu ...   # a CPU: a core set each
 
 Each process is `python -m bench.train --agents A --chunks C --no-flops` with its own output
 folder; they compile, wait for each other (bench.train --barrier), then time their chunks
 together. `speedup` = k x t(1) / t(k), with t the mean seconds per chunk, is what running k
 programs at once gains over running them one after the other: above 1, a block finishes
 sooner with its programs side by side. (A process that finishes its timed chunks first stops
-sharing the device, so give every process the same work.) Prints a table and writes
+sharing the device, so give every process the same work.) With --pin each of the k
+processes runs on its own 1/k of the cores this one may use (CPU affinity), so on a CPU it
+gets one XLA device per core it holds (sharding.use_host_devices). Prints a table and writes
 bench/results/share-<platform>-<date>.json.
 """
 
@@ -37,6 +40,16 @@ class Options:
     chunks: int = opt(3, "timed train chunks per process (after one compiling chunk)")
     out: str = opt(os.path.join(os.path.dirname(__file__), "results"), "JSON folder")
     suffix: str = opt("", "appended to the JSON file name")
+    pin: bool = opt(False, "pin each of the k processes to its 1/k of the cores")
+
+
+def core_sets(k: int, cores: list[int]) -> list[list[int]]:
+    """k processes over the cores -> each one's cores: k equal consecutive shares where
+    k divides them, else as even as the count allows (one core each past k >= cores)."""
+    n = len(cores)
+    if k >= n:
+        return [[cores[i % n]] for i in range(k)]
+    return [cores[i * n // k : (i + 1) * n // k] for i in range(k)]
 
 
 def summarize(rows: list[dict]) -> list[dict]:
@@ -61,14 +74,17 @@ def run_together(k: int, opts: Options, overrides: list[str]):
     tmp = tempfile.mkdtemp(prefix="share-")
     env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")  # k share the memory
     procs = []
+    pins = core_sets(k, sorted(os.sched_getaffinity(0))) if opts.pin else [None] * k
     for i in range(k):
         cmd = [sys.executable, "-m", "bench.train", f"--agents={opts.agents}"]
         cmd += [f"--chunks={opts.chunks}", "--no-flops", f"--out={tmp}/p{i}"]
         cmd += [f"--barrier={k}:{tmp}/barrier", *overrides]
         log = open(os.path.join(tmp, f"p{i}.log"), "w")
-        procs.append(
-            (subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=log), log)
+        pin = (lambda c=pins[i]: os.sched_setaffinity(0, c)) if pins[i] else None
+        popen = subprocess.Popen(
+            cmd, cwd=ROOT, env=env, stdout=log, stderr=log, preexec_fn=pin
         )
+        procs.append((popen, log))
     t0 = time.time()
     for p, log in procs:
         p.wait()
@@ -93,6 +109,7 @@ def run_together(k: int, opts: Options, overrides: list[str]):
         "first_chunk_seconds": [r["rows"][0]["first_chunk_seconds"] for r in records],
         "peak_memory_gib": [r["rows"][0]["peak_memory_gib"] for r in records],
         "wall_seconds": wall,
+        "cores": pins,
     }
     return row, device
 

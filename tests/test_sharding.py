@@ -30,6 +30,20 @@ def test_use_host_devices_keeps_a_flag_the_user_set(monkeypatch):
     )
 
 
+def test_host_devices_default_to_the_cores_the_process_may_use(monkeypatch):
+    """Under taskset or a batch job's allocation the devices follow the affinity, not
+    the machine's core count (one device per usable core)."""
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {3}, raising=False)
+    monkeypatch.setattr(os, "cpu_count", lambda: 64)
+    monkeypatch.setenv("XLA_FLAGS", "")
+    sharding.use_host_devices()
+    assert os.environ["XLA_FLAGS"] == "--xla_force_host_platform_device_count=1"
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 5}, raising=False)
+    monkeypatch.setenv("XLA_FLAGS", "")
+    sharding.use_host_devices()
+    assert os.environ["XLA_FLAGS"] == "--xla_force_host_platform_device_count=2"
+
+
 def test_an_agent_count_the_devices_do_not_divide_is_padded_and_each_agent_is_its_own():
     """5 agents on 2 devices run as 6 (3 each); the pad's results are dropped and every
     real agent gets what the one-device program gives it, carry and all, over calls."""
