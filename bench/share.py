@@ -10,7 +10,7 @@ programs at once gains over running them one after the other: above 1, a block f
 sooner with its programs side by side. (A process that finishes its timed chunks first stops
 sharing the device, so give every process the same work.) With --pin each of the k
 processes runs on its own 1/k of the cores this one may use (CPU affinity), so on a CPU it
-gets one XLA device per core it holds (sharding.use_host_devices). Prints a table and writes
+gets one XLA device per core it holds (loop/cores.py). Prints a table and writes
 bench/results/share-<platform>-<date>.json.
 """
 
@@ -31,6 +31,7 @@ sys.path.insert(0, ROOT)
 
 from bench.common import parse_options, write_result  # noqa: E402
 from mjx_dreamer.config.options import opt  # noqa: E402
+from mjx_dreamer.loop.cores import core_shares, with_host_devices  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,15 +42,6 @@ class Options:
     out: str = opt(os.path.join(os.path.dirname(__file__), "results"), "JSON folder")
     suffix: str = opt("", "appended to the JSON file name")
     pin: bool = opt(False, "pin each of the k processes to its 1/k of the cores")
-
-
-def core_sets(k: int, cores: list[int]) -> list[list[int]]:
-    """k processes over the cores -> each one's cores: k equal consecutive shares where
-    k divides them, else as even as the count allows (one core each past k >= cores)."""
-    n = len(cores)
-    if k >= n:
-        return [[cores[i % n]] for i in range(k)]
-    return [cores[i * n // k : (i + 1) * n // k] for i in range(k)]
 
 
 def summarize(rows: list[dict]) -> list[dict]:
@@ -74,15 +66,19 @@ def run_together(k: int, opts: Options, overrides: list[str]):
     tmp = tempfile.mkdtemp(prefix="share-")
     env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")  # k share the memory
     procs = []
-    pins = core_sets(k, sorted(os.sched_getaffinity(0))) if opts.pin else [None] * k
+    pins = core_shares(k, sorted(os.sched_getaffinity(0))) if opts.pin else [None] * k
     for i in range(k):
         cmd = [sys.executable, "-m", "bench.train", f"--agents={opts.agents}"]
         cmd += [f"--chunks={opts.chunks}", "--no-flops", f"--out={tmp}/p{i}"]
         cmd += [f"--barrier={k}:{tmp}/barrier", *overrides]
         log = open(os.path.join(tmp, f"p{i}.log"), "w")
-        pin = (lambda c=pins[i]: os.sched_setaffinity(0, c)) if pins[i] else None
+        pin, child = None, env
+        if pins[i]:  # its cores, and one XLA device per core it holds
+            pin = lambda c=pins[i]: os.sched_setaffinity(0, c)
+            flags = with_host_devices(env.get("XLA_FLAGS", ""), len(pins[i]))
+            child = dict(env, XLA_FLAGS=flags)
         popen = subprocess.Popen(
-            cmd, cwd=ROOT, env=env, stdout=log, stderr=log, preexec_fn=pin
+            cmd, cwd=ROOT, env=child, stdout=log, stderr=log, preexec_fn=pin
         )
         procs.append((popen, log))
     t0 = time.time()

@@ -46,15 +46,3 @@ def test_hlo_index_gives_a_convolution_its_flops(tmp_path):
     (tmp_path / "m.after_optimizations.txt").write_text(text)
     flops = {f for _, _, f in hlo_index(str(tmp_path)).values() if f}
     assert flops == {2 * (2 * 4 * 4 * 4) * (4 * 4 * 3), 2 * 8 * 32 * 16}
-
-
-def test_share_pins_each_process_to_its_own_cores():
-    """bench/share.core_sets, the --pin split: disjoint equal shares that cover every
-    core where k divides them, one core each (reused in turn) where k exceeds them."""
-    from bench.share import core_sets
-
-    assert core_sets(1, [0, 1]) == [[0, 1]]
-    assert core_sets(2, [0, 1]) == [[0], [1]]
-    assert core_sets(2, [2, 3, 6, 7]) == [[2, 3], [6, 7]]
-    assert core_sets(3, [0, 1, 2, 3]) == [[0], [1], [2, 3]]
-    assert core_sets(3, [0, 1]) == [[0], [1], [0]]

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_dreamer.loop import sharding
+from mjx_dreamer.loop import cores, sharding
 
 
 def test_agent_mesh_uses_devices_that_divide_the_agents():
@@ -42,6 +42,20 @@ def test_host_devices_default_to_the_cores_the_process_may_use(monkeypatch):
     monkeypatch.setenv("XLA_FLAGS", "")
     sharding.use_host_devices()
     assert os.environ["XLA_FLAGS"] == "--xla_force_host_platform_device_count=2"
+
+
+def test_core_shares_give_each_process_its_own_cores():
+    """The split of bench/share.py --pin and study.py together=k: disjoint equal shares
+    that cover every core where k divides them, one core each (in turn) past that."""
+    assert cores.core_shares(1, [0, 1]) == [[0, 1]]
+    assert cores.core_shares(2, [0, 1]) == [[0], [1]]
+    assert cores.core_shares(2, [2, 3, 6, 7]) == [[2, 3], [6, 7]]
+    assert cores.core_shares(3, [0, 1, 2, 3]) == [[0], [1], [2, 3]]
+    assert cores.core_shares(3, [0, 1]) == [[0], [1], [0]]
+    flags = "--xla_dump_to=/tmp/x --xla_force_host_platform_device_count=2"
+    assert cores.with_host_devices(flags, 1) == (
+        "--xla_dump_to=/tmp/x --xla_force_host_platform_device_count=1"
+    )
 
 
 def test_an_agent_count_the_devices_do_not_divide_is_padded_and_each_agent_is_its_own():

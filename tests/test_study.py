@@ -13,6 +13,7 @@ from mjx_dreamer.agent.context import method
 from mjx_dreamer.cli import dream as dream_cli
 from mjx_dreamer.cli import study, study_keep
 from mjx_dreamer.cli import study_extras as extras
+from mjx_dreamer.cli import study_together as together
 from mjx_dreamer.config import specs
 from mjx_dreamer.run import files
 
@@ -112,6 +113,18 @@ def test_a_slice_restricts_each_program_to_the_settings_and_names_it_so():
 def test_bad_study_arguments_are_refused(argv, needle):
     with pytest.raises(C.ConfigError, match=needle):
         study.parse(argv)
+
+
+def test_together_needs_a_core_per_program_and_names_programs_that_fail(monkeypatch):
+    """together=k is refused past the cores this process may use; children that fail
+    (here: train.py refusing a key, before any compile) are named with their exit."""
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    with pytest.raises(C.ConfigError, match="together=3 needs a core per program"):
+        study.parse(["together=3", "out=/tmp/x"])
+    assert study.parse(["together=2", "out=/tmp/x"])[0].together == 2
+    jobs = [("a", ["env=cartpole", "nonsense=1"]), ("b", ["env=nowhere"])]
+    with pytest.raises(ValueError, match=r"a \(exit 2\), b \(exit 2\)"):
+        together.train_together(jobs)
 
 
 def test_convergence_reads_per_agent_returns(tmp_path):
@@ -434,6 +447,34 @@ def test_slices_of_a_block_accumulate_into_one_report(tmp_path):
     assert "| single_1 | default |" in table
     log = json.load(open(out / "study.json"))
     assert set(log["programs"]) == {"crssm-single_1", "hidden-default"}
+
+
+@pytest.mark.slow
+def test_programs_trained_together_each_run_on_one_core_as_they_would_alone(tmp_path):
+    """together=2 trains two programs at once, each in a process on one core with one
+    XLA device; each learns what train.py gives the same arguments on one device."""
+    out = tmp_path / "block"
+    args = ["settings=single_1", "programs=crssm,concat", "seeds=1", "episodes=1"]
+    args += ["model=debug", "steps=324", "train.train_ratio=16", f"out={out}"]
+    done = run_cli("study.py", *args, "together=2", timeout=1800)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "crssm-single_1: on cores 0" in done.stdout
+    log = json.load(open(out / "study.json"))["programs"]
+    rows = lambda d: [json.loads(x) for x in open(d / "metrics.jsonl")]
+    for name in ("crssm-single_1", "concat-single_1"):
+        assert log[name]["together"] == 2 and log[name]["train_seconds"] > 0
+        assert (out / name / "eval.jsonl").exists()
+        assert rows(out / name)[0]["devices"] == 1
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=1"}
+    alone = tmp_path / "alone"
+    argv = log["crssm-single_1"]["args"]
+    argv = [a for a in argv if not a.startswith("run_dir=")] + [f"run_dir={alone}"]
+    done = run_cli("train.py", *argv, env=env, timeout=900)
+    assert done.returncode == 0, done.stderr[-2000:]
+    drop = lambda r: {k: v for k, v in r.items() if k not in ("time", "fps")}
+    got, want = rows(out / "crssm-single_1"), rows(alone)
+    assert len(got) == len(want) > 2
+    assert [drop(r) for r in got] == [drop(r) for r in want]
 
 
 def _block_with_extras(tmp_path, block, setting, *extra):

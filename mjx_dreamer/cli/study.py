@@ -15,57 +15,18 @@ import json
 import os
 import shutil
 import time
-from typing import NamedTuple
 
 from mjx_dreamer import config as C
 from mjx_dreamer.cli import common, study_status
 from mjx_dreamer.cli import study_extras as extras
+from mjx_dreamer.cli import study_together as together
+from mjx_dreamer.cli.study_blocks import BLOCKS, TARGETS, Program, programs
 from mjx_dreamer.cli.study_keep import evaluated_dirs, keep, keep_log
 from mjx_dreamer.config import options
 from mjx_dreamer.config.options import NONNEG, POS, at_least, between, opt
+from mjx_dreamer.loop.cores import usable_cores
 from mjx_dreamer.run import files
 
-SETTINGS = "single_0,single_1,dual"
-
-
-class Program(NamedTuple):
-    """One vmapped training program of a block."""
-
-    name: str  # run dir name inside the block's out dir
-    mode: str
-    setting: str  # comma-separated settings, agents setting-major
-    seeds: int = 0  # 0 = the block's seed count
-
-
-class Block(NamedTuple):
-    env: str
-    obs: str
-    expert: str  # report normalisation: max (CartPole: 500) | measured (expert runs)
-    programs: tuple[Program, ...]
-    steps: int = 0  # env steps per agent; 0 = the paper's budget
-
-
-# cRSSM second: a block cut short still holds the paper's method and its two baselines.
-_MODES = (
-    Program("hidden", "hidden", "default," + SETTINGS),  # default agents ride along
-    Program("crssm", "crssm", SETTINGS),
-    Program("concat", "concat", SETTINGS),
-)
-BLOCKS = {
-    "cartpole-features": Block("cartpole", "features", "max", _MODES),
-    "cartpole-pixels": Block("cartpole", "pixels", "max", _MODES),
-    # The paper's appendix table: Walker at 100k steps, experts at the same budget.
-    "walker-features": Block(
-        "walker",
-        "features",
-        "measured",
-        (*_MODES, Program("experts", "hidden", "experts", seeds=5)),
-        steps=100_000,
-    ),
-}
-# Training return at which an agent counts as converged: CartPole's maximum is 500;
-# Walker has no such threshold (its convergence records the last and best returns).
-TARGETS = {"cartpole": 475.0}
 # train.py keys that each program of a block sets itself, with what to use instead.
 OWNED = {
     "env": "choose the block (block=walker-features, ...)",
@@ -75,35 +36,6 @@ OWNED = {
     "run_dir": "each program trains in <out>/<program> (set out=)",
     "resume": "rerunning the same study command resumes the block",
 }
-
-
-def programs(block: Block, settings: str = "", only: str = "") -> tuple[Program, ...]:
-    """The block's programs, or with settings="a,b" a slice of them: each program
-    restricted to those settings and named after them (e.g. ``crssm-single_1``), so that
-    slices run one at a time accumulate in one out folder (the CPU protocol); with
-    only="crssm,..." just those of the programs (by mode program name)."""
-    names = [p.name for p in block.programs]
-    bad = [n for n in only.split(",") if n and n not in names]
-    if bad:
-        raise C.ConfigError(f"programs: {bad} not in this block's programs {names}")
-    if only:
-        block = block._replace(
-            programs=tuple(p for p in block.programs if p.name in only.split(","))
-        )
-    if not settings:
-        return block.programs
-    want = settings.split(",")
-    known = sorted({s for p in block.programs for s in p.setting.split(",")})
-    bad = [s for s in want if s not in known]
-    if bad:
-        raise C.ConfigError(f"settings: {bad} not in this block's settings {known}")
-    out = []
-    for p in block.programs:
-        sel = [s for s in p.setting.split(",") if s in want]
-        if sel:
-            name = f"{p.name}-{'+'.join(sel)}"
-            out.append(p._replace(name=name, setting=",".join(sel)))
-    return tuple(out)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,6 +79,12 @@ class StudyOptions:
     status: bool = opt(
         False, "print each program's state and training time left, then exit"
     )
+    together: int = opt(
+        1,
+        "k: train k programs at once, each in its own process on 1/k of the CPU "
+        "cores (docs/study.md)",
+        POS,
+    )
 
 
 def parse(argv: list[str]) -> tuple[StudyOptions, list[str]]:
@@ -171,6 +109,12 @@ def parse(argv: list[str]) -> tuple[StudyOptions, list[str]]:
         _check_seed_part(opts, chosen)
     for p in chosen:  # every program's config parses
         C.parse(program_args(opts, p, got.rest))
+    cores = usable_cores()
+    if opts.together > cores:
+        raise C.ConfigError(
+            f"together={opts.together} needs a core per program; this process may use "
+            f"{cores}"
+        )
     files.check_writable(opts.out, "out")
     if opts.keep:
         files.check_writable(opts.keep, "keep")
@@ -248,6 +192,17 @@ def program_args(opts: StudyOptions, p: Program, overrides: list[str]) -> list[s
     return args + overrides
 
 
+def _train_argv(opts: StudyOptions, p: Program, overrides: list[str]) -> list[str]:
+    """train.py arguments that start or resume one program (resume= once it has a
+    checkpoint)."""
+    from mjx_dreamer.run import checkpoint
+
+    d = os.path.join(opts.out, p.name)
+    if os.path.exists(os.path.join(d, checkpoint.CHECKPOINT)):
+        return [f"resume={d}"]
+    return program_args(opts, p, overrides)
+
+
 def convergence(run_dir: str, target: float | None) -> list[dict]:
     """Per agent (specs.agent_specs order): first env step whose chunk return reached
     target (None: no target, e.g. Walker), the last and the best chunk return."""
@@ -287,7 +242,7 @@ def run(opts: StudyOptions, overrides: list[str]) -> dict:
 
 def _run_block(opts: StudyOptions, overrides: list[str]) -> dict:
     from mjx_dreamer.config import specs
-    from mjx_dreamer.run import checkpoint, evaluation, rundir, trainer
+    from mjx_dreamer.run import evaluation, rundir, trainer
 
     out, b = opts.out, BLOCKS[opts.block]
     os.makedirs(out, exist_ok=True)
@@ -299,9 +254,20 @@ def _run_block(opts: StudyOptions, overrides: list[str]) -> dict:
     # Random baselines once per block: the first program evaluated in it gets them.
     have_random = any(map(evaluated, os.listdir(out)))
     failed: list[str] = []  # extras that failed; the block goes on without them
+    todo = [p for p in _selected(opts) if not evaluated(p.name)]
+    k = opts.together
+    trained: dict[str, float] = {}  # seconds of the programs together=k trained
+    shared: dict[str, int] = {}  # how many programs each of them trained beside
+    started: dict[str, list[str]] = {}  # the train.py arguments they started with
     for p in _selected(opts):
         d = os.path.join(out, p.name)
         rec = log["programs"].setdefault(p.name, {})
+        if k > 1 and p in todo and p.name not in trained:  # the next k at once
+            group = todo[todo.index(p) : todo.index(p) + k]
+            jobs = [(q.name, _train_argv(opts, q, overrides)) for q in group]
+            trained |= together.train_together(jobs)
+            shared |= {q.name: len(group) for q in group}
+            started |= dict(jobs)
         if evaluated(p.name):
             print(f"[study] {p.name}: evaluated already", flush=True)
             if "convergence" not in rec:  # evaluated, but stopped before this record
@@ -312,28 +278,30 @@ def _run_block(opts: StudyOptions, overrides: list[str]) -> dict:
                 )
                 _write_json(log_path, log)
         else:
-            resume = os.path.exists(os.path.join(d, checkpoint.CHECKPOINT))
-            argv = [f"resume={d}"] if resume else program_args(opts, p, overrides)
-            print(
-                f"[study] {p.name}: {'resume' if resume else 'train'} {' '.join(argv)}"
-            )
+            argv = started.get(p.name) or _train_argv(opts, p, overrides)
             t0 = time.time()
-            trainer.train(rundir.resolve(argv))
+            if p.name in trained:  # its wall time ran beside the others'
+                rec["together"] = shared[p.name]
+            else:
+                how = "resume" if argv[0].startswith("resume=") else "train"
+                print(f"[study] {p.name}: {how} {' '.join(argv)}")
+                trainer.train(rundir.resolve(argv))
             t1 = time.time()
             info = evaluation.evaluate_run(
                 d, opts.episodes, random_baseline=not have_random
             )
             have_random = True
+            seconds = trained.get(p.name, t1 - t0)
             rec.update(
                 args=argv,
-                train_seconds=rec.get("train_seconds", 0.0) + t1 - t0,
+                train_seconds=rec.get("train_seconds", 0.0) + seconds,
                 eval_seconds=time.time() - t1,
                 agents=info["agents"],
                 convergence=convergence(d, TARGETS.get(b.env)),
             )
             _write_json(log_path, log)
             print(
-                f"[study] {p.name}: {t1 - t0:.0f} s train, {time.time() - t1:.0f} s eval"
+                f"[study] {p.name}: {seconds:.0f} s train, {time.time() - t1:.0f} s eval"
             )
         if ran := extras.run_extras(opts, p, d, rec, b.obs == "pixels"):
             _write_json(log_path, log)

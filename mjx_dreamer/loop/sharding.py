@@ -21,29 +21,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from mjx_dreamer.loop.cores import use_host_devices  # noqa: F401 (callers name it here)
+
 AXIS = "agents"
-HOST_FLAG = "--xla_force_host_platform_device_count"
-
-
-def usable_cores() -> int:
-    """The cores this process may run on: its CPU affinity (taskset, a batch job's
-    allocation), not the machine's core count."""
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0)) or 1
-    return os.cpu_count() or 1
-
-
-def use_host_devices(count: int | None = None) -> None:
-    """Before jax's first device query: expose `count` (default: usable_cores()) CPU devices.
-
-    On a CPU the agent axis can then be split over the cores (one XLA device each);
-    GPU runs are unaffected. A flag the user already set in XLA_FLAGS wins.
-    """
-    flags = os.environ.get("XLA_FLAGS", "")
-    if HOST_FLAG in flags:
-        return
-    count = count or usable_cores()
-    os.environ["XLA_FLAGS"] = f"{flags} {HOST_FLAG}={count}".strip()
 
 
 def init_processes() -> None:
