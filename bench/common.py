@@ -27,6 +27,18 @@ def git_commit() -> str:
     return done.stdout.strip() or "unknown"
 
 
+def cpu_seconds(pid: int | None = None) -> float:
+    """Busy CPU seconds so far: of the whole machine (/proc/stat), or of one process."""
+    tick = os.sysconf("SC_CLK_TCK")
+    if pid is None:
+        with open("/proc/stat") as f:
+            fields = [int(x) for x in f.readline().split()[1:]]
+        return (sum(fields) - fields[3] - fields[4]) / tick  # less idle and iowait
+    with open(f"/proc/{pid}/stat") as f:
+        rest = f.read().rsplit(")", 1)[1].split()
+    return (int(rest[11]) + int(rest[12])) / tick  # utime + stime
+
+
 def write_result(out_dir: str, name: str, device, payload: dict) -> str:
     """Write payload + command, commit, device and date as <out_dir>/<name>.json."""
     date = datetime.date.today().isoformat()

@@ -47,7 +47,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # This checkout's option framework reads the command line, also in a worker that times
 # another checkout (use_package_root).
 sys.path.insert(0, ROOT)
-from bench.common import defaults_then, parse_options  # noqa: E402
+from bench.common import cpu_seconds, defaults_then, parse_options  # noqa: E402
 from mjx_dreamer.config.options import opt  # noqa: E402
 
 PEER_VENV = os.environ.get(
@@ -234,18 +234,6 @@ def parse_variant(spec: str, chunk: int = 0) -> tuple[str, str, dict, list[str],
         elif p:
             overrides += p.split()
     return name, xla, env, overrides, chunk
-
-
-def cpu_seconds(pid: int | None = None) -> float:
-    """Busy CPU seconds so far: of the whole machine (/proc/stat), or of one process."""
-    tick = os.sysconf("SC_CLK_TCK")
-    if pid is None:
-        with open("/proc/stat") as f:
-            fields = [int(x) for x in f.readline().split()[1:]]
-        return (sum(fields) - fields[3] - fields[4]) / tick  # less idle and iowait
-    with open(f"/proc/{pid}/stat") as f:
-        rest = f.read().rsplit(")", 1)[1].split()
-    return (int(rest[11]) + int(rest[12])) / tick  # utime + stime
 
 
 def allocator(name: str, env: dict) -> str:

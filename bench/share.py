@@ -20,6 +20,7 @@ import dataclasses
 import glob
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -29,7 +30,7 @@ from types import SimpleNamespace
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from bench.common import parse_options, write_result  # noqa: E402
+from bench.common import cpu_seconds, parse_options, write_result  # noqa: E402
 from mjx_dreamer.config.options import opt  # noqa: E402
 from mjx_dreamer.loop.cores import core_shares, with_host_devices  # noqa: E402
 
@@ -60,10 +61,18 @@ def summarize(rows: list[dict]) -> list[dict]:
     return rows
 
 
+def _children_cpu() -> float:
+    """CPU seconds of this process's waited-for children so far."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def run_together(k: int, opts: Options, overrides: list[str]):
     """Start k bench.train processes, wait for all -> ({procs, chunk_seconds, ...}, the
     device they ran on)."""
     tmp = tempfile.mkdtemp(prefix="share-")
+    load1 = os.getloadavg()[0]  # what else ran: the 1-minute load before they start,
+    busy, kids = cpu_seconds(), _children_cpu()  # and other processes' CPU seconds
     env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")  # k share the memory
     procs = []
     pins = core_shares(k, sorted(os.sched_getaffinity(0))) if opts.pin else [None] * k
@@ -86,6 +95,7 @@ def run_together(k: int, opts: Options, overrides: list[str]):
         p.wait()
         log.close()
     wall = time.time() - t0
+    others = cpu_seconds() - busy - (_children_cpu() - kids)
     records = []
     for i, (p, _) in enumerate(procs):
         files = glob.glob(os.path.join(tmp, f"p{i}", "train-*.json"))
@@ -106,6 +116,7 @@ def run_together(k: int, opts: Options, overrides: list[str]):
         "peak_memory_gib": [r["rows"][0]["peak_memory_gib"] for r in records],
         "wall_seconds": wall,
         "cores": pins,
+        "load": {"load1_before": load1, "others_cpu_s": round(others, 2)},
     }
     return row, device
 
