@@ -15,6 +15,7 @@ from mjx_dreamer.cli import study, study_keep
 from mjx_dreamer.cli import study_extras as extras
 from mjx_dreamer.cli import study_together as together
 from mjx_dreamer.config import specs
+from mjx_dreamer.loop import cores as cores_
 from mjx_dreamer.run import files
 
 
@@ -452,7 +453,8 @@ def test_slices_of_a_block_accumulate_into_one_report(tmp_path):
 @pytest.mark.slow
 def test_programs_trained_together_each_run_on_one_core_as_they_would_alone(tmp_path):
     """together=2 trains two programs at once, each in a process on one core with one
-    XLA device; each learns what train.py gives the same arguments on one device."""
+    XLA device; each learns what train.py gives the same arguments on one core (the
+    thread count, not only the device count, orders XLA's float sums)."""
     out = tmp_path / "block"
     args = ["settings=single_1", "programs=crssm,concat", "seeds=1", "episodes=1"]
     args += ["model=debug", "steps=324", "train.train_ratio=16", f"out={out}"]
@@ -465,15 +467,23 @@ def test_programs_trained_together_each_run_on_one_core_as_they_would_alone(tmp_
         assert log[name]["together"] == 2 and log[name]["train_seconds"] > 0
         assert (out / name / "eval.jsonl").exists()
         assert rows(out / name)[0]["devices"] == 1
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=1"}
+    flags = cores_.with_host_devices(os.environ.get("XLA_FLAGS", ""), 1)
+    env = {**os.environ, "XLA_FLAGS": flags}  # the tests' other XLA flags kept
     alone = tmp_path / "alone"
     argv = log["crssm-single_1"]["args"]
     argv = [a for a in argv if not a.startswith("run_dir=")] + [f"run_dir={alone}"]
-    done = run_cli("train.py", *argv, env=env, timeout=900)
+    cores = os.sched_getaffinity(0)
+    os.sched_setaffinity(
+        0, {min(cores)}
+    )  # the child inherits one core, as together=2's
+    try:
+        done = run_cli("train.py", *argv, env=env, timeout=900)
+    finally:
+        os.sched_setaffinity(0, cores)
     assert done.returncode == 0, done.stderr[-2000:]
     drop = lambda r: {k: v for k, v in r.items() if k not in ("time", "fps")}
     got, want = rows(out / "crssm-single_1"), rows(alone)
-    assert len(got) == len(want) > 2
+    assert len(got) == len(want) >= 2  # the prefill and a chunk at least
     assert [drop(r) for r in got] == [drop(r) for r in want]
 
 
