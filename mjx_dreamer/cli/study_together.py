@@ -18,8 +18,13 @@ import time
 
 from mjx_dreamer.loop.cores import core_shares, with_host_devices
 
-# The child is train.py's entry point; its command line is the program's arguments.
-TRAIN = "from mjx_dreamer.cli.train import script; script()"
+# The child pins itself to its cores, then runs train.py's entry point with the program's
+# arguments (pinning in the child, not in a preexec_fn: a fork hook in this process,
+# which has imported jax and its threads, is what jax warns against).
+TRAIN = (
+    "import os; os.sched_setaffinity(0, {cores}); "
+    "from mjx_dreamer.cli.train import script; script()"
+)
 
 
 def child_env(environ: dict[str, str], cores: list[int]) -> dict[str, str]:
@@ -51,9 +56,8 @@ def train_together(jobs: list[tuple[str, list[str]]]) -> dict[str, float]:
             print(f"[study] {name}: on cores {','.join(map(str, cores))}", flush=True)
             procs.append(
                 subprocess.Popen(
-                    [sys.executable, "-c", TRAIN, *argv],
+                    [sys.executable, "-c", TRAIN.format(cores=set(cores)), *argv],
                     env=child_env(dict(os.environ), cores),
-                    preexec_fn=lambda c=cores: os.sched_setaffinity(0, c),
                 )
             )
         while len(seconds) < len(jobs):
