@@ -410,7 +410,8 @@ with its defaults: 0.1 m and 1.0 m poles, each conditioned on both). A step of t
 fails (e.g. out of device memory) is recorded in study.json (<step>_error) and the block
 goes on; the command then exits 1 naming it, and a rerun retries it. The block owns env=,
 obs=, mode=, setting=, run_dir= and resume= (refused as overrides); steps= replaces a
-block's own budget (the Walker block's 100k). status=true prints where each program of the
+block's own budget (the Walker block's 100k). together=k (a CPU) trains k programs at once, each
+in its own process pinned to 1/k of the cores. status=true prints where each program of the
 command stands (evaluated, chunk k of n with seconds per chunk and training time left, or not
 started) and exits.
 """
