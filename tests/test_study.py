@@ -119,10 +119,11 @@ def test_bad_study_arguments_are_refused(argv, needle):
 def test_together_needs_a_core_per_program_and_names_programs_that_fail(monkeypatch):
     """together=k is refused past the cores this process may use; children that fail
     (here: train.py refusing a key, before any compile) are named with their exit."""
-    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
-    with pytest.raises(C.ConfigError, match="together=3 needs a core per program"):
-        study.parse(["together=3", "out=/tmp/x"])
-    assert study.parse(["together=2", "out=/tmp/x"])[0].together == 2
+    with monkeypatch.context() as m:  # two usable cores, whatever this machine has
+        m.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+        with pytest.raises(C.ConfigError, match="together=3 needs a core per program"):
+            study.parse(["together=3", "out=/tmp/x"])
+        assert study.parse(["together=2", "out=/tmp/x"])[0].together == 2
     jobs = [("a", ["env=cartpole", "nonsense=1"]), ("b", ["env=nowhere"])]
     with pytest.raises(ValueError, match=r"a \(exit 2\), b \(exit 2\)"):
         together.train_together(jobs)
@@ -460,7 +461,8 @@ def test_programs_trained_together_each_run_on_one_core_as_they_would_alone(tmp_
     args += ["model=debug", "steps=324", "train.train_ratio=16", f"out={out}"]
     done = run_cli("study.py", *args, "together=2", timeout=1800)
     assert done.returncode == 0, done.stderr[-2000:]
-    assert "crssm-single_1: on cores 0" in done.stdout
+    first = min(os.sched_getaffinity(0))  # the first program gets the first core
+    assert f"crssm-single_1: on cores {first}" in done.stdout
     log = json.load(open(out / "study.json"))["programs"]
     rows = lambda d: [json.loads(x) for x in open(d / "metrics.jsonl")]
     for name in ("crssm-single_1", "concat-single_1"):
