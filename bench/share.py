@@ -31,8 +31,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from bench.common import cpu_seconds, parse_options, write_result  # noqa: E402
+from mjx_dreamer.cli.study_together import child_env  # noqa: E402
 from mjx_dreamer.config.options import opt  # noqa: E402
-from mjx_dreamer.loop.cores import core_shares, with_host_devices  # noqa: E402
+from mjx_dreamer.loop.cores import core_shares  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,10 +83,9 @@ def run_together(k: int, opts: Options, overrides: list[str]):
         cmd += [f"--barrier={k}:{tmp}/barrier", *overrides]
         log = open(os.path.join(tmp, f"p{i}.log"), "w")
         pin, child = None, env
-        if pins[i]:  # its cores, and one XLA device per core it holds
+        if pins[i]:  # its cores, and one XLA device per core it holds (as study.py's)
             pin = lambda c=pins[i]: os.sched_setaffinity(0, c)
-            flags = with_host_devices(env.get("XLA_FLAGS", ""), len(pins[i]))
-            child = dict(env, XLA_FLAGS=flags)
+            child = child_env(env, pins[i])
         popen = subprocess.Popen(
             cmd, cwd=ROOT, env=child, stdout=log, stderr=log, preexec_fn=pin
         )
