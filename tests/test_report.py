@@ -540,3 +540,16 @@ def test_random_baseline_is_the_same_whichever_runs_come_with_it(tmp_path):
         report.build_report(
             [str(runs), str(other)], str(tmp_path / "ac"), reps=20, spaces=SPACES
         )
+    # random=first: the first input's baseline; the other's rows are left out.
+    ac = report.build_report(
+        [str(runs), str(other)], str(tmp_path / "ac"), 20, spaces=SPACES, random="first"
+    )
+    assert [c["iqm"] for c in ac["cells"]] == [c["iqm"] for c in alone["cells"]]
+    assert any("random=first" in n and "/c/" in n for n in ac["notes"])
+    ca = report.build_report(
+        [str(other), str(runs)], str(tmp_path / "ca"), 20, spaces=SPACES, random="first"
+    )
+    assert set(ca["experts"]["cartpole"]["random"].tolist()) == {30.0}
+    assert set(alone["experts"]["cartpole"]["random"].tolist()) != {30.0}
+    with pytest.raises(report.ReportError, match="random='last'"):
+        report.build_report([str(runs)], str(tmp_path / "x"), 20, random="last")

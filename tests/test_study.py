@@ -353,11 +353,14 @@ def test_keep_adds_a_fresh_out_folders_programs_to_the_kept_ones(tmp_path, monke
     assert merged["devices"] == [{"device": "H100"}, {"device": "cpu"}]
     assert merged["seeds"] == 5  # the last command's
     assert (kept / "new" / "eval.jsonl.gz").exists()
-    assert calls[0] == [str(out / "new"), "expert=max", f"out={out / 'report'}"]
+    args = ["expert=max", "random=first"]
+    assert calls[0] == [str(out / "new"), *args, f"out={out / 'report'}"]
+    # In study.json's order, not the names': the first program's random baseline
+    # stays the report's as later pieces arrive.
     assert calls[1] == [
-        str(kept / "new"),
         str(kept / "old"),
-        "expert=max",
+        str(kept / "new"),
+        *args,
         f"out={kept / 'report'}",
     ]
 

@@ -26,6 +26,7 @@ from mjx_dreamer.analysis import scoring as sc
 # Eval rows as evaluation writes them, or gzipped as results/ keeps them.
 JSONL = (".jsonl", ".jsonl.gz")
 EXPERT_MODES = ("measured", "max")  # trained experts, or the env's maximum return
+RANDOM_MODES = ("all", "first")  # every input's random rows, or the first file's
 
 
 class ReportError(ValueError):
@@ -100,7 +101,13 @@ def _max_expert_rows(env: str, space) -> list[dict]:
 
 
 def _experts(
-    rows: list[dict], env: str, space, policy: str, notes: list[str], expert: str
+    rows: list[dict],
+    env: str,
+    space,
+    policy: str,
+    notes: list[str],
+    expert: str,
+    random: str = "all",
 ):
     """(keys, expert, random) of one env (featurised experts preferred); None: none."""
     mine = [r for r in rows if r.get("env") == env]
@@ -119,7 +126,8 @@ def _experts(
             )
         ex = feat or ex
     # The random policy ignores observations: every random row of the env counts.
-    rnd = _random_set([r for r in mine if r.get("policy") == "random"], env, notes)
+    rnd = [r for r in mine if r.get("policy") == "random"]
+    rnd = _random_set(rnd, env, notes, first=random == "first")
     seeds = sc.random_seeds(rnd)
     _drop(
         notes,
@@ -152,11 +160,13 @@ def _experts(
     return keys, er, rr
 
 
-def _random_set(rnd: list[dict], env: str, notes: list[str]) -> list[dict]:
+def _random_set(
+    rnd: list[dict], env: str, notes: list[str], first: bool = False
+) -> list[dict]:
     """The random rows one env's baseline comes from, the same whichever runs are given
     with them: the rows of the most episodes (others left out, with a note); files whose
     rows of that count differ at one (context, seed) are refused (their evaluations
-    differ, so no one baseline fits both)."""
+    differ, so no one baseline fits both), unless `first` keeps the first such file's."""
     if not rnd:
         return rnd
     count = lambda r: len(r.get("returns") or [r["mean"]])
@@ -165,21 +175,34 @@ def _random_set(rnd: list[dict], env: str, notes: list[str]) -> list[dict]:
         notes, [r for r in rnd if count(r) != top], f"random rows of < {top} episodes"
     )
     keep = [r for r in rnd if count(r) == top]
+    if first:
+        keep = _first_file(keep, env, notes)
     per_key: dict[tuple, dict[str, list]] = defaultdict(lambda: defaultdict(list))
     for r in keep:
         k = (tuple(sc.snap(r["context"]).tolist()), r["seed"])
         per_key[k][r.get("_file", "?")].append(tuple(r.get("returns") or [r["mean"]]))
     for (ctx, seed), by_file in per_key.items():
         sets = {f: sorted(v) for f, v in by_file.items()}
-        first, *others = sets
+        head, *others = sets
         for f in others:
-            if sets[f] != sets[first]:
+            if sets[f] != sets[head]:
                 raise ReportError(
-                    f"{env}: the random baselines of {first} and {f} differ at context "
+                    f"{env}: the random baselines of {head} and {f} differ at context "
                     f"{tables.ctx(ctx)}, seed {seed} (the runs were evaluated differently): "
-                    "report them apart, or evaluate them again alike"
+                    "report them apart, evaluate them again alike, or take the first "
+                    "input's baseline with random=first"
                 )
     return keep
+
+
+def _first_file(rnd: list[dict], env: str, notes: list[str]) -> list[dict]:
+    """random=first: the rows of the first input file among rnd; the other files' rows
+    are left out (one note each). For runs whose random baselines are equally valid
+    draws that differ in their bits (docs/study.md, "Reports over pieces")."""
+    first = rnd[0].get("_file", "?")  # rows are read in the order the inputs are given
+    _drop(notes, [r for r in rnd if r.get("_file", "?") != first], "random=first")
+    notes.append(f"{env}: random baseline from {first} only (random=first)")
+    return [r for r in rnd if r.get("_file", "?") == first]
 
 
 def _drop(notes: list[str], rows: list[dict], why: str) -> None:
@@ -232,10 +255,13 @@ def build_report(
     policy: str = "sampled",
     spaces: dict | None = None,
     expert: str = "measured",
+    random: str = "all",
 ) -> dict:
     """eval.jsonl files / run dirs -> out_dir/{table.md, table.csv, scores.json, *.png}."""
     if expert not in EXPERT_MODES:
         raise ReportError(f"expert={expert!r}: choose {' or '.join(EXPERT_MODES)}")
+    if random not in RANDOM_MODES:
+        raise ReportError(f"random={random!r}: choose {' or '.join(RANDOM_MODES)}")
     rows, files = load_rows(eval_files)
     rows, inferred = infer_report.split_rows(rows)  # context=inferred rows apart
     more, infer_files = infer_report.find_rows(eval_files)
@@ -252,7 +278,7 @@ def build_report(
         spaces = {e: envs.context_space(e) for e in present}
     comps, experts, raw = {}, {}, {}
     for env in present:
-        ex = _experts(rows, env, spaces[env], policy, notes, expert)
+        ex = _experts(rows, env, spaces[env], policy, notes, expert, random)
         raw[env] = ex is None
         if ex is not None:
             experts[env] = dict(zip(("keys", "expert", "random"), ex, strict=True))
@@ -274,6 +300,7 @@ def build_report(
             f"(mode, setting) with policy={policy}"
         )
     meta = dict(files=files, rows=read, reps=reps, seed=seed, tie=tie, expert=expert)
+    meta["random"] = random
     meta |= dict(policy=policy, drop_seed_index=drop_seed_index, raw=raw)
     meta["ci"] = "stratified bootstrap 95% percentile interval (rliable)"
     meta["seed_ci"] = "seed-level bootstrap 95% percentile interval (whole agents)"

@@ -4,7 +4,8 @@ report (Table 1, Fig. 2/3 plots, POI, claims.md) from evaluation files.
 Inputs: eval.jsonl files, or directories searched for eval*.jsonl[.gz] (a run directory
 without one is refused: evaluate it first). Random baseline at an expert context: the
 uniform random policy's mean return per seed (seeds 0,42,1337,13,71, every distinct
-row's episodes pooled), max over seeds, whichever runs are given.
+row's episodes pooled), max over seeds, whichever runs are given; random=first takes it
+from the first input that has random rows (docs/study.md, "Reports over pieces").
 """
 
 from __future__ import annotations
@@ -44,6 +45,10 @@ class ReportOptions:
     expert: Literal["measured", "max"] = opt(
         "measured", "trained expert runs, or the env's maximum return"
     )
+    random: Literal["all", "first"] = opt(
+        "all",
+        "random baseline from every input (refused where they differ) or the first's",
+    )
 
 
 def parse(argv: list[str]) -> tuple[list[str], ReportOptions]:
@@ -73,6 +78,7 @@ def run(parsed: tuple[list[str], ReportOptions]) -> int:
             drop_seed_index=o.drop_seed,
             policy=o.policy,
             expert=o.expert,
+            random=o.random,
         )
     except (report.ReportError, OSError) as e:
         raise common.Refused(e) from None

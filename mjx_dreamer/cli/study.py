@@ -311,9 +311,7 @@ def _run_block(opts: StudyOptions, overrides: list[str]) -> dict:
             extras.keep_dreams(d, os.path.join(opts.keep, p.name))
             keep_log(out, opts.keep)
     # The report covers every evaluated program in out (slices run earlier too).
-    _report(
-        opts, [os.path.join(out, n) for n in sorted(os.listdir(out)) if evaluated(n)]
-    )
+    _report(opts, evaluated_dirs(out))
     _raise_failed(failed, log_path)
     return log
 
@@ -324,8 +322,10 @@ def _report(opts: StudyOptions, dirs: list[str]) -> None:
     command that makes it elsewhere."""
     from mjx_dreamer.run import rundir
 
-    out, expert = opts.out, BLOCKS[opts.block].expert
-    rep = os.path.join(out, "report")
+    out, rep = opts.out, os.path.join(opts.out, "report")
+    # Pieces of a block evaluated on different hosts hold random baselines that differ
+    # in their bits (docs/study.md): the report takes the first program's.
+    args = [f"expert={BLOCKS[opts.block].expert}", "random=first"]
     if all("experts" in rundir.read_config(d).setting for d in dirs):
         # Expert runs only normalise: the report needs a method's program beside them.
         print(f"[study] no report yet: {out} holds no evaluated method program")
@@ -334,10 +334,10 @@ def _report(opts: StudyOptions, dirs: list[str]) -> None:
         from mjx_dreamer.analysis import report  # noqa: F401
         from mjx_dreamer.cli import report as report_cli
     except ImportError as e:
-        cmd = f"python eval.py report {' '.join(dirs)} expert={expert} out={rep}"
+        cmd = f"python eval.py report {' '.join(dirs)} {' '.join(args)} out={rep}"
         print(f"[study] no report here ({e}); where it can run: {cmd}")
         return
-    if report_cli.main([*dirs, f"expert={expert}", f"out={rep}"]) != 0:
+    if report_cli.main([*dirs, *args, f"out={rep}"]) != 0:
         raise ValueError(f"the report refused the runs in {out} (its error is above)")
     if not opts.keep:
         return
@@ -348,8 +348,7 @@ def _report(opts: StudyOptions, dirs: list[str]) -> None:
         return
     # keep= holds programs that out does not (a block run in pieces from fresh out
     # folders): its report covers them all.
-    args = [*kept, f"expert={expert}", f"out={os.path.join(opts.keep, 'report')}"]
-    if report_cli.main(args) != 0:
+    if report_cli.main([*kept, *args, f"out={os.path.join(opts.keep, 'report')}"]) != 0:
         raise ValueError(
             f"the report refused the runs in {opts.keep} (its error is above)"
         )

@@ -59,10 +59,19 @@ def keep_log(out: str, dst: str) -> None:
 
 
 def evaluated_dirs(folder: str) -> list[str]:
-    """The program folders in folder with an eval.jsonl or a kept eval.jsonl.gz, sorted."""
+    """The program folders in folder with an eval.jsonl or a kept eval.jsonl.gz, in the
+    order study.json records them (programs it lacks last, sorted): the report's random
+    baseline comes from the first of them (random=first), so it stays the same as
+    later pieces of a block arrive."""
     has = lambda d: any(
         os.path.exists(os.path.join(folder, d, n))
         for n in ("eval.jsonl", "eval.jsonl.gz")
     )
     names = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
+    log = os.path.join(folder, LOG)
+    order = (
+        list(json.load(open(log)).get("programs", {})) if os.path.exists(log) else []
+    )
+    rank = {n: i for i, n in enumerate(order)}
+    names.sort(key=lambda n: (rank.get(n, len(rank)), n))
     return [os.path.join(folder, n) for n in names if has(n)]
