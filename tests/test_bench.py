@@ -46,3 +46,18 @@ def test_hlo_index_gives_a_convolution_its_flops(tmp_path):
     (tmp_path / "m.after_optimizations.txt").write_text(text)
     flops = {f for _, _, f in hlo_index(str(tmp_path)).values() if f}
     assert flops == {2 * (2 * 4 * 4 * 4) * (4 * 4 * 3), 2 * 8 * 32 * 16}
+
+
+def test_repro_counts_the_episodes_whose_returns_differ_in_any_bit():
+    """bench/repro.compare: bit-identical only when every return matches exactly; a
+    last-bit difference counts as a differing episode."""
+    import numpy as np
+
+    from bench.repro import compare
+
+    a = [1.0, 2.0, 3.0]
+    b = [1.0, float(np.nextafter(np.float32(2.0), np.float32(3.0))), 3.5]
+    same, other = compare(a, list(a)), compare(a, b)
+    assert same["identical"] and same["episodes_differing"] == 0
+    assert not other["identical"] and other["episodes_differing"] == 2
+    assert other["max_abs_diff"] == 0.5
