@@ -224,6 +224,9 @@ def test_status_prices_the_chunks_to_go_at_the_median_of_the_recent_ones(
     assert capsys.readouterr().out.splitlines()[-1] == (
         f"[study] about {left:.1f} min of training left in all"
     )
+    # together=k trains the programs to go k at a time: each group costs its longest.
+    assert study_status.total_left([5.0, 3.0, 4.0], together=2) == 9.0
+    assert study_status.total_left([5.0, 3.0, 4.0]) == 12.0
     # As a user asks: the study command of the slice, with status=true (nothing trains).
     got = run_cli(
         "study.py", "settings=dual", "programs=crssm", f"out={tmp_path}", "status=true"

@@ -419,7 +419,7 @@ started) and exits.
 def _run(parsed: tuple[StudyOptions, list[str]]) -> int:
     opts = parsed[0]
     if opts.status:  # reads the program folders only: nothing trains
-        study_status.report(opts.out, [p.name for p in _selected(opts)])
+        study_status.report(opts.out, [p.name for p in _selected(opts)], opts.together)
         return common.OK
     try:
         run(*parsed)

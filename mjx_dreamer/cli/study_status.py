@@ -61,14 +61,22 @@ def describe(name: str, s: dict) -> str:
     return text + (f" (checkpoint at {ck} env steps)" if ck else " (no checkpoint yet)")
 
 
-def report(out: str, names: list[str]) -> list[dict]:
+def total_left(left: list[float], together: int = 1) -> float:
+    """Training seconds left of the programs to go, in order: study.py together=k trains
+    them k at a time, so each group of k costs its longest program's time."""
+    return sum(max(left[i : i + together]) for i in range(0, len(left), together))
+
+
+def report(out: str, names: list[str], together: int = 1) -> list[dict]:
     """Print each named program's status line under out and a total; the statuses."""
     statuses = [program_status(os.path.join(out, n)) for n in names]
     for n, s in zip(names, statuses, strict=True):
         print(describe(n, s), flush=True)
     left = [s.get("left_s") for s in statuses if s["state"] != "evaluated"]
     if left and all(v is not None for v in left):
-        print(f"[study] about {sum(left) / 60:.1f} min of training left in all")
+        at_once = f", {together} at a time" if together > 1 else ""
+        mins = total_left(left, together) / 60
+        print(f"[study] about {mins:.1f} min of training left in all{at_once}")
     elif left:
         print("[study] programs without a timed chunk yet: no total estimate")
     return statuses
