@@ -4,6 +4,8 @@
 # usage: bash bench/gpu_session.sh <commit> step [step ...]   (wheels: bash bench/wheels.sh, copied along in .whl/)
 #   steps: envs train trainbf16 profile trainw eval pixels share cartpole:<secs>
 #          (pixels: the CartPole-pixels study update at 1, 10, 30 agents; each row is written as it ends)
+#          repro  (Walker rollouts bit-identical across processes, with and without deterministic ops)
+#          det:<agents>  (the Walker study update as shipped, then with XLA's deterministic ops)
 #          share  (2 model=study CartPole programs of 30 agents at once against one alone: bench/share.py)
 #          ab:<suffix>:<override+override...>  (1 and 40 agents, 2 timed chunks, no FLOP count)
 #          abw:<suffix>:<override+...>  (the same on Walker, 1 then 40 agents, up to 220 + 330 s)
@@ -41,6 +43,13 @@ for step in "$@"; do
     share) timeout 500 python3 -m bench.share --procs 1,2 --agents 30 --chunks 3 --suffix=-study-30 \
             --out "$OUT" env=cartpole model=study model.compute_dtype=bfloat16 model.scan_unroll=4 \
             train.chunk_iters=40 ;;
+    repro) timeout 400 python3 -m bench.repro --env walker --episodes 50 --steps 1000 --out "$OUT" ;;
+    det:*) g="${step#det:}"  # G-agent Walker study update, as shipped then with deterministic ops
+      A="--agents $g --chunks 2 --no-flops --out $OUT env=walker model=study model.compute_dtype=bfloat16
+         model.scan_unroll=4 train.chunk_iters=40"
+      timeout 280 python3 -m bench.train $A --suffix="-walker-det0-$g"
+      XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_deterministic_ops=true" timeout 280 \
+        python3 -m bench.train $A --suffix="-walker-det1-$g" ;;
     eval) timeout 200 python3 -m bench.eval --env walker --agents 1,10 --episodes 50 --out "$OUT" ;;
     ab:*) IFS=: read -r _ suf ovr <<<"$step"
       timeout 200 python3 -m bench.train --agents 1,40 --chunks 2 --no-flops \
