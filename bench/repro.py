@@ -18,6 +18,7 @@ import os
 import subprocess
 import sys
 import tempfile
+from types import SimpleNamespace
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
@@ -108,7 +109,7 @@ def main(argv: list[str] | None = None) -> None:
         with open(o.child, "w") as f:
             json.dump(rollout_returns(o), f)
         return
-    argv = [a for a in (sys.argv[1:] if argv is None else argv)]
+    argv = list(sys.argv[1:] if argv is None else argv)
     runs = {"plain": [], "deterministic": []}
     for _ in range(o.repeats):
         for mode in runs:
@@ -129,7 +130,7 @@ def main(argv: list[str] | None = None) -> None:
             f"{len(a['returns'])} | {row['max_abs_diff']:.4g} | {mean} | {secs} |"
         )
     dev = runs["plain"][0]
-    device = type("D", (), {"device_kind": dev["device"], "platform": dev["platform"]})
+    device = SimpleNamespace(device_kind=dev["device"], platform=dev["platform"])
     payload = dict(options=dataclasses.asdict(o), rows=rows)
     print(write_result(o.out, f"repro-{o.env}", device, payload))
 

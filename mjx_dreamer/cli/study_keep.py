@@ -48,12 +48,15 @@ def merged_log(kept: dict, log: dict) -> dict:
     return merged
 
 
+def read_log(folder: str) -> dict:
+    """folder's study.json, or {} where it has none."""
+    path = os.path.join(folder, LOG)
+    return json.load(open(path)) if os.path.exists(path) else {}
+
+
 def keep_log(out: str, dst: str) -> None:
     """Merge out's study.json into dst's (merged_log), written atomically."""
-    read = lambda d: (
-        json.load(open(p)) if os.path.exists(p := os.path.join(d, LOG)) else {}
-    )
-    merged = merged_log(read(dst), read(out))
+    merged = merged_log(read_log(dst), read_log(out))
     text = json.dumps(merged, indent=1) + "\n"
     files.atomic_write(os.path.join(dst, LOG), text.encode())
 
@@ -68,10 +71,6 @@ def evaluated_dirs(folder: str) -> list[str]:
         for n in ("eval.jsonl", "eval.jsonl.gz")
     )
     names = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
-    log = os.path.join(folder, LOG)
-    order = (
-        list(json.load(open(log)).get("programs", {})) if os.path.exists(log) else []
-    )
-    rank = {n: i for i, n in enumerate(order)}
+    rank = {n: i for i, n in enumerate(read_log(folder).get("programs", {}))}
     names.sort(key=lambda n: (rank.get(n, len(rank)), n))
     return [os.path.join(folder, n) for n in names if has(n)]
