@@ -368,6 +368,52 @@ def test_keep_adds_a_fresh_out_folders_programs_to_the_kept_ones(tmp_path, monke
     ]
 
 
+def test_baselines_false_leaves_the_random_baselines_and_the_report_to_keep(
+    tmp_path, monkeypatch, capsys
+):
+    """A later piece of a block from a fresh out= (a GPU host): with baselines=false its
+    program is evaluated without the random baselines, and only keep='s report, which
+    holds the block's first piece, is made; by default the first program gets them."""
+    from mjx_dreamer.cli import report as report_cli
+    from mjx_dreamer.run import evaluation, trainer
+
+    asked = []
+
+    def evaluate_run(d, episodes, random_baseline=True):
+        asked.append(random_baseline)
+        open(os.path.join(d, evaluation.EVAL_FILE), "w").close()
+        return {"agents": 1}
+
+    def train(cfg):
+        os.makedirs(cfg.run_dir)
+        open(os.path.join(cfg.run_dir, "config.json"), "w").write(C.dumps(cfg))
+
+    calls = []
+    monkeypatch.setattr(trainer, "train", train)
+    monkeypatch.setattr(evaluation, "evaluate_run", evaluate_run)
+    monkeypatch.setattr(study, "convergence", lambda d, target: [])
+    monkeypatch.setattr(report_cli, "main", lambda argv: calls.append(argv) or 0)
+    kept = tmp_path / "kept"
+    (kept / "first").mkdir(parents=True)
+    (kept / "first" / "config.json").write_text(
+        C.dumps(C.parse(["env=cartpole", "mode=crssm", "setting=dual"]))
+    )
+    (kept / "first" / "eval.jsonl.gz").write_bytes(b"")
+    json.dump({"programs": {"first": {}}}, open(kept / "study.json", "w"))
+    piece = ["programs=hidden", "settings=dual", "seeds=1", f"keep={kept}"]
+    for i, (flag, random_rows) in enumerate([("false", False), ("true", True)]):
+        out = tmp_path / f"out{i}"
+        study.run(*study.parse([*piece, f"out={out}", f"baselines={flag}"]))
+        assert asked[-1] is random_rows
+    said = capsys.readouterr().out
+    assert said.count("no report of") == 1 and "baselines=false" in said
+    reports = [a[-1] for a in calls]
+    keep_report = f"out={kept / 'report'}"
+    # baselines=false: keep='s report only; by default out's report, then keep='s
+    assert reports == [keep_report, f"out={tmp_path / 'out1' / 'report'}", keep_report]
+    assert calls[0][:2] == [str(kept / "first"), str(kept / "hidden-dual")]
+
+
 def test_a_second_seed_set_uses_labels_no_other_set_uses():
     b = study.BLOCKS["cartpole-features"]
     opts, _ = study.parse(["seed_set=1", "settings=dual", "out=/tmp/x"])

@@ -76,6 +76,12 @@ class StudyOptions:
         "(pieces that fit a GPU job's time limit; the report pools the parts)",
         POS,
     )
+    baselines: bool = opt(
+        True,
+        "evaluate the random baselines with the first program evaluated in out; false "
+        "for a later piece of a block whose first piece holds them (the report is then "
+        "keep='s)",
+    )
     status: bool = opt(
         False, "print each program's state and training time left, then exit"
     )
@@ -252,7 +258,7 @@ def _run_block(opts: StudyOptions, overrides: list[str]) -> dict:
     log.setdefault("devices", []).append(_device())
     evaluated = lambda n: os.path.exists(os.path.join(out, n, evaluation.EVAL_FILE))
     # Random baselines once per block: the first program evaluated in it gets them.
-    have_random = any(map(evaluated, os.listdir(out)))
+    have_random = not opts.baselines or any(map(evaluated, os.listdir(out)))
     failed: list[str] = []  # extras that failed; the block goes on without them
     todo = [p for p in _selected(opts) if not evaluated(p.name)]
     k = opts.together
@@ -319,7 +325,7 @@ def _run_block(opts: StudyOptions, overrides: list[str]) -> dict:
 def _report(opts: StudyOptions, dirs: list[str]) -> None:
     """<out>/report over the evaluated program dirs, and with keep= that folder's report
     over every program it holds, where the report's libraries are installed; else the
-    command that makes it elsewhere."""
+    command that makes it elsewhere. With baselines=false only keep='s report."""
     from mjx_dreamer.run import rundir
 
     out, rep = opts.out, os.path.join(opts.out, "report")
@@ -330,20 +336,28 @@ def _report(opts: StudyOptions, dirs: list[str]) -> None:
         # Expert runs only normalise: the report needs a method's program beside them.
         print(f"[study] no report yet: {out} holds no evaluated method program")
         return
+    alone = opts.baselines  # without its random baselines out is reported beside them
+    if not alone:
+        print(
+            f"[study] no report of {out} alone (baselines=false): the report takes the "
+            "random baselines of the block's first piece (keep=, or eval.py report with "
+            "its folder first)"
+        )
     try:  # an offline GPU host may lack the report's libraries (rliable, matplotlib)
         from mjx_dreamer.analysis import report  # noqa: F401
         from mjx_dreamer.cli import report as report_cli
     except ImportError as e:
-        cmd = f"python eval.py report {' '.join(dirs)} {' '.join(args)} out={rep}"
-        print(f"[study] no report here ({e}); where it can run: {cmd}")
+        if alone:
+            cmd = f"python eval.py report {' '.join(dirs)} {' '.join(args)} out={rep}"
+            print(f"[study] no report here ({e}); where it can run: {cmd}")
         return
-    if report_cli.main([*dirs, *args, f"out={rep}"]) != 0:
+    if alone and report_cli.main([*dirs, *args, f"out={rep}"]) != 0:
         raise ValueError(f"the report refused the runs in {out} (its error is above)")
     if not opts.keep:
         return
     keep_log(out, opts.keep)
     kept, name = evaluated_dirs(opts.keep), os.path.basename
-    if sorted(map(name, kept)) == sorted(map(name, dirs)):
+    if alone and sorted(map(name, kept)) == sorted(map(name, dirs)):
         shutil.copytree(rep, os.path.join(opts.keep, "report"), dirs_exist_ok=True)
         return
     # keep= holds programs that out does not (a block run in pieces from fresh out
