@@ -320,8 +320,7 @@ def test_a_study_of_expert_pieces_alone_skips_the_report(tmp_path, capsys):
     run.mkdir()
     argv = ["env=walker", "mode=hidden", "setting=experts", "expert_part=1,2"]
     (run / "config.json").write_text(C.dumps(C.parse(argv)))
-    opts, _ = study.parse(["block=walker-features", f"out={tmp_path}"])
-    study._report(opts, [str(run)])
+    study_keep.report_block(str(tmp_path), "", "measured", True, [str(run)])
     assert "no report yet" in capsys.readouterr().out
     assert not (tmp_path / "report").exists()
 
@@ -347,10 +346,9 @@ def test_keep_adds_a_fresh_out_folders_programs_to_the_kept_ones(tmp_path, monke
     json.dump(log | {"seeds": 5}, open(out / "study.json", "w"))
     calls = []
     monkeypatch.setattr(report_cli, "main", lambda argv: calls.append(argv) or 0)
-    opts, _ = study.parse(["block=cartpole-features", f"out={out}", f"keep={kept}"])
     study_keep.keep(str(out / "new"), str(kept / "new"))
     for _ in range(2):  # a rerun adds nothing twice
-        study._report(opts, [str(out / "new")])
+        study_keep.report_block(str(out), str(kept), "max", True, [str(out / "new")])
     merged = json.load(open(kept / "study.json"))
     assert merged["programs"] == {"old": {"train_seconds": 7.0}} | log["programs"]
     assert merged["devices"] == [{"device": "H100"}, {"device": "cpu"}]

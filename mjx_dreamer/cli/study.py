@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import shutil
 import time
 
 from mjx_dreamer import config as C
@@ -21,7 +20,7 @@ from mjx_dreamer.cli import common, study_status
 from mjx_dreamer.cli import study_extras as extras
 from mjx_dreamer.cli import study_together as together
 from mjx_dreamer.cli.study_blocks import BLOCKS, TARGETS, Program, programs
-from mjx_dreamer.cli.study_keep import evaluated_dirs, keep, keep_log
+from mjx_dreamer.cli.study_keep import evaluated_dirs, keep, keep_log, report_block
 from mjx_dreamer.config import options
 from mjx_dreamer.config.options import NONNEG, POS, at_least, between, opt
 from mjx_dreamer.loop.cores import usable_cores
@@ -317,55 +316,9 @@ def _run_block(opts: StudyOptions, overrides: list[str]) -> dict:
             extras.keep_dreams(d, os.path.join(opts.keep, p.name))
             keep_log(out, opts.keep)
     # The report covers every evaluated program in out (slices run earlier too).
-    _report(opts, evaluated_dirs(out))
+    report_block(out, opts.keep, b.expert, opts.baselines, evaluated_dirs(out))
     _raise_failed(failed, log_path)
     return log
-
-
-def _report(opts: StudyOptions, dirs: list[str]) -> None:
-    """<out>/report over the evaluated program dirs, and with keep= that folder's report
-    over every program it holds, where the report's libraries are installed; else the
-    command that makes it elsewhere. With baselines=false only keep='s report."""
-    from mjx_dreamer.run import rundir
-
-    out, rep = opts.out, os.path.join(opts.out, "report")
-    # Pieces of a block evaluated on different hosts hold random baselines that differ
-    # in their bits (docs/study.md): the report takes the first program's.
-    args = [f"expert={BLOCKS[opts.block].expert}", "random=first"]
-    if all("experts" in rundir.read_config(d).setting for d in dirs):
-        # Expert runs only normalise: the report needs a method's program beside them.
-        print(f"[study] no report yet: {out} holds no evaluated method program")
-        return
-    alone = opts.baselines  # without its random baselines out is reported beside them
-    if not alone:
-        print(
-            f"[study] no report of {out} alone (baselines=false): the report takes the "
-            "random baselines of the block's first piece (keep=, or eval.py report with "
-            "its folder first)"
-        )
-    try:  # an offline GPU host may lack the report's libraries (rliable, matplotlib)
-        from mjx_dreamer.analysis import report  # noqa: F401
-        from mjx_dreamer.cli import report as report_cli
-    except ImportError as e:
-        if alone:
-            cmd = f"python eval.py report {' '.join(dirs)} {' '.join(args)} out={rep}"
-            print(f"[study] no report here ({e}); where it can run: {cmd}")
-        return
-    if alone and report_cli.main([*dirs, *args, f"out={rep}"]) != 0:
-        raise ValueError(f"the report refused the runs in {out} (its error is above)")
-    if not opts.keep:
-        return
-    keep_log(out, opts.keep)
-    kept, name = evaluated_dirs(opts.keep), os.path.basename
-    if alone and sorted(map(name, kept)) == sorted(map(name, dirs)):
-        shutil.copytree(rep, os.path.join(opts.keep, "report"), dirs_exist_ok=True)
-        return
-    # keep= holds programs that out does not (a block run in pieces from fresh out
-    # folders): its report covers them all.
-    if report_cli.main([*kept, *args, f"out={os.path.join(opts.keep, 'report')}"]) != 0:
-        raise ValueError(
-            f"the report refused the runs in {opts.keep} (its error is above)"
-        )
 
 
 def _raise_failed(failed: list[str], log_path: str) -> None:

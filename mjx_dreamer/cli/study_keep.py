@@ -1,7 +1,8 @@
 """What study.py's keep= folder gets (docs/study.md): each finished program's small files,
 a study.json that adds this out folder's records to the folder's own, and the report over
-every program the folder holds, so that a block run in pieces from fresh out folders (a
-new clone, a GPU host) adds to the kept results instead of replacing them."""
+every program the folder holds (beside the out folder's own report), so that a block run
+in pieces from fresh out folders (a new clone, a GPU host) adds to the kept results
+instead of replacing them."""
 
 from __future__ import annotations
 
@@ -74,3 +75,49 @@ def evaluated_dirs(folder: str) -> list[str]:
     rank = {n: i for i, n in enumerate(read_log(folder).get("programs", {}))}
     names.sort(key=lambda n: (rank.get(n, len(rank)), n))
     return [os.path.join(folder, n) for n in names if has(n)]
+
+
+def report_block(
+    out: str, kept: str, expert: str, baselines: bool, dirs: list[str]
+) -> None:
+    """<out>/report over the evaluated program dirs, and with a keep= folder (kept) that
+    folder's report over every program it holds, where the report's libraries are
+    installed; else the command that makes it elsewhere. Without baselines (out holds no
+    random baseline to normalise by) only the kept folder's report."""
+    from mjx_dreamer.run import rundir
+
+    rep = os.path.join(out, "report")
+    # Pieces of a block evaluated on different hosts hold random baselines that differ
+    # in their bits (docs/study.md): the report takes the first program's.
+    args = [f"expert={expert}", "random=first"]
+    if all("experts" in rundir.read_config(d).setting for d in dirs):
+        # Expert runs only normalise: the report needs a method's program beside them.
+        print(f"[study] no report yet: {out} holds no evaluated method program")
+        return
+    if not baselines:
+        print(
+            f"[study] no report of {out} alone (baselines=false): the report takes the "
+            "random baselines of the block's first piece (keep=, or eval.py report with "
+            "its folder first)"
+        )
+    try:  # an offline GPU host may lack the report's libraries (rliable, matplotlib)
+        from mjx_dreamer.analysis import report  # noqa: F401
+        from mjx_dreamer.cli import report as report_cli
+    except ImportError as e:
+        if baselines:
+            cmd = f"python eval.py report {' '.join(dirs)} {' '.join(args)} out={rep}"
+            print(f"[study] no report here ({e}); where it can run: {cmd}")
+        return
+    if baselines and report_cli.main([*dirs, *args, f"out={rep}"]) != 0:
+        raise ValueError(f"the report refused the runs in {out} (its error is above)")
+    if not kept:
+        return
+    keep_log(out, kept)
+    held, name = evaluated_dirs(kept), os.path.basename
+    if baselines and sorted(map(name, held)) == sorted(map(name, dirs)):
+        shutil.copytree(rep, os.path.join(kept, "report"), dirs_exist_ok=True)
+        return
+    # kept holds programs that out does not (a block run in pieces from fresh out
+    # folders): its report covers them all.
+    if report_cli.main([*held, *args, f"out={os.path.join(kept, 'report')}"]) != 0:
+        raise ValueError(f"the report refused the runs in {kept} (its error is above)")
