@@ -108,8 +108,15 @@ def report_block(
             cmd = f"python eval.py report {' '.join(dirs)} {' '.join(args)} out={rep}"
             print(f"[study] no report here ({e}); where it can run: {cmd}")
         return
-    if baselines and report_cli.main([*dirs, *args, f"out={rep}"]) != 0:
-        raise ValueError(f"the report refused the runs in {out} (its error is above)")
+
+    def make(inputs: list[str], folder: str) -> None:
+        if report_cli.main([*inputs, *args, f"out={os.path.join(folder, 'report')}"]):
+            raise ValueError(
+                f"the report refused the runs in {folder} (its error is above)"
+            )
+
+    if baselines:
+        make(dirs, out)
     if not kept:
         return
     keep_log(out, kept)
@@ -119,5 +126,4 @@ def report_block(
         return
     # kept holds programs that out does not (a block run in pieces from fresh out
     # folders): its report covers them all.
-    if report_cli.main([*held, *args, f"out={os.path.join(kept, 'report')}"]) != 0:
-        raise ValueError(f"the report refused the runs in {kept} (its error is above)")
+    make(held, kept)
